@@ -39,23 +39,69 @@ def check_shape(name: str, value, expected: tuple[int, ...], what: str = "") -> 
 
 
 def check_range(
-    name: str, value, low: float, high: float | None = None, *, closed_high: bool = True
+    name: str,
+    value,
+    low: float,
+    high: float | None = None,
+    *,
+    closed_low: bool = True,
+    closed_high: bool = True,
 ) -> None:
-    """Raise ValueError if a concrete `value` has an element outside [low, high] or is NaN."""
+    """Raise ValueError if a concrete `value` has an element outside the interval or is NaN.
+
+    The interval runs from `low` to `high` (no upper end when `high` is None); `closed_low` and
+    `closed_high` say whether each end is allowed.
+    """
     array = concrete(value)
     if array is None:
         return
     array = np.asarray(array, dtype=np.float64)
-    bad = np.isnan(array) | (array < low)
+    bad = np.isnan(array) | ((array < low) if closed_low else (array <= low))
     if high is not None:
         bad |= (array > high) if closed_high else (array >= high)
     if np.any(bad):
-        bracket = "]" if closed_high else ")"
-        allowed = f"[{low}, {high}{bracket}" if high is not None else f">= {low}"
+        opening = "[" if closed_low else "("
+        if high is None:
+            allowed = f"{'>=' if closed_low else '>'} {low}"
+        else:
+            allowed = f"in {opening}{low}, {high}{']' if closed_high else ')'}"
         first = array[bad].flat[0]
-        raise ValueError(f"{name} must be in {allowed}, got {first}")
+        raise ValueError(f"{name} must be {allowed}, got {first}")
 
 
 def check_scalar(name: str, value) -> None:
     """Raise ValueError unless `value` is a scalar (shape ())."""
     check_shape(name, value, (), "a scalar")
+
+
+def check_transition(n: tuple[int, ...], *, x, x_next, lam, **scalars) -> None:
+    """Check one learner's transition: features of shape `n`, scalar arguments in range.
+
+    Shared by the update functions of `gtd` and `td`: `x` and `x_next` must have shape `n`; every
+    other argument is a scalar; `gamma`, `gamma_next` and `lam` lie in [0, 1]; `rho` and the step
+    sizes `alpha` and `beta` are non-negative.
+    """
+    check_shape("x", x, n, "the features at t, as state.w")
+    check_shape("x_next", x_next, n, "the features at t+1, as state.w")
+    check_scalar("lam", lam)
+    check_range("lam", lam, 0.0, 1.0)
+    for name, value in scalars.items():
+        check_scalar(name, value)
+        if name in ("gamma", "gamma_next"):
+            check_range(name, value, 0.0, 1.0)
+        elif name in ("rho", "alpha", "beta"):
+            check_range(name, value, 0.0)
+
+
+def check_learner_state(state) -> tuple[int, ...]:
+    """Check that every field of a learner's NamedTuple state has the shape [n] of `state.w`.
+
+    Returns:
+      The shape (n,).
+    """
+    n = tuple(np.shape(state.w))
+    if len(n) != 1:
+        raise ValueError(f"state.w: expected shape (n,), got {n}; vmap over learners")
+    for name, value in zip(state._fields, state, strict=True):
+        check_shape(f"state.{name}", value, n, "the shape of state.w")
+    return n

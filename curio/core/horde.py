@@ -1,0 +1,480 @@
+"""The horde: many GVF questions learned in parallel with GTD(λ) from one stream of experience.
+
+A question names its cumulant (a signal), its termination (a constant γ, set to 0 while a named
+signal is non-zero: "0 on bump, else 0.95"), its target policy, its feature group and its step
+sizes. Questions that share a feature group are stacked into one batched learner state and advanced
+together by one vectorised update on the group's active feature indices.
+
+Example:
+    >>> import jax.numpy as jnp
+    >>> from curio.core import horde
+    >>> spec = horde.HordeSpec(
+    ...     signals=("current", "one", "bump"),
+    ...     policies=("rotate", "forward"),
+    ...     features={"trace": (16, 1), "pixels": (1600, 100)},
+    ...     questions=(
+    ...         horde.Question("rotation", cumulant="current", policy="rotate",
+    ...                        features="trace", gamma=0.8),
+    ...         horde.Question("forward", cumulant="one", policy="forward",
+    ...                        features="pixels", gamma=0.95, terminal="bump"),
+    ...     ),
+    ... )
+    >>> h = horde.Horde(spec)
+    >>> state = h.init()
+    >>> x = {"trace": jnp.array([3]), "pixels": jnp.arange(0, 1600, 16)}
+    >>> pi = jnp.eye(5)[jnp.array([4, 0])]        # rotate ccw, forward: [P, A]
+    >>> state, info = h.update(state, x=x, x_next=x, signals=jnp.array([-500.0, 1.0, 0.0]),
+    ...                        signals_next=jnp.array([-480.0, 1.0, 0.0]), pi=pi,
+    ...                        action=jnp.array(0), mu=jnp.array(1.0))
+    >>> info.rho.tolist(), info.delta.tolist()
+    ([0.0, 1.0], [-480.0, 1.0])
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from curio.core import gtd, progress, surprise
+from curio.core._checks import check_range, check_scalar, check_shape
+
+
+@dataclasses.dataclass(frozen=True)
+class Question:
+    """One GVF question.
+
+    Attributes:
+      name: unique name of the GVF.
+      cumulant: name of the signal whose value at t+1 is the cumulant cₜ₊₁.
+      policy: name of the target policy π.
+      features: name of the feature group its features come from.
+      gamma: the discount γ in [0, 1] while not terminated.
+      terminal: optional name of a signal; while that signal is non-zero, γ(x) = 0.
+      alpha: step size of w per unit of active-feature norm (divided by the group's active count).
+      beta: step size of h per unit of active-feature norm (divided likewise).
+      lam: trace decay λ in [0, 1].
+    """
+
+    name: str
+    cumulant: str
+    policy: str
+    features: str
+    gamma: float
+    terminal: str | None = None
+    alpha: float = 0.05
+    beta: float = 0.0005
+    lam: float = 0.9
+
+
+@dataclasses.dataclass(frozen=True)
+class HordeSpec:
+    """What a horde learns: its signals, target policies, feature groups and questions.
+
+    Attributes:
+      signals: names of the entries of the signal vector passed to `Horde.update`.
+      policies: names of the target policies, in the row order of `pi` passed to the update.
+      features: feature group name -> (num_features, num_active); the group's features arrive as
+        `num_active` indices of binary features (a repeated index counts twice).
+      questions: the GVFs; outputs follow this order.
+      surprise_decay: κ of `surprise.update` (0.01 in the paper).
+      surprise_eps: ε of `surprise.update`.
+      unsigned_surprise: report |Z| (White's UDE) instead of Z.
+      progress_decay: β₀ of `progress.update` (RUPEE's averaging rate).
+    """
+
+    signals: tuple[str, ...]
+    policies: tuple[str, ...]
+    features: Mapping[str, tuple[int, int]]
+    questions: tuple[Question, ...]
+    surprise_decay: float = 0.01
+    surprise_eps: float = 1e-8
+    unsigned_surprise: bool = False
+    progress_decay: float = 0.001
+
+
+class GroupParams(NamedTuple):
+    """Per-GVF numbers of one feature group, each [M_g]; constant while learning."""
+
+    cumulant: jax.Array  # int32, index into the signal vector
+    terminal: jax.Array  # int32, index into the signal vector, -1 for none
+    policy: jax.Array  # int32, index into the target policies
+    gamma: jax.Array  # γ while not terminated
+    alpha: jax.Array  # step size of w, already divided by the group's active count
+    beta: jax.Array  # step size of h, already divided likewise
+    lam: jax.Array  # λ
+
+
+class GroupState(NamedTuple):
+    """The learners of one feature group, stacked along a leading axis of size M_g.
+
+    Attributes:
+      learner: GTDState, each [M_g, n_g].
+      surprise: SurpriseState, each [M_g].
+      progress: ProgressState, dex [M_g, n_g], weight [M_g].
+      diverged: bool [M_g], set once a learner's state or δ stops being finite; sticky.
+      params: GroupParams, each [M_g].
+    """
+
+    learner: gtd.GTDState
+    surprise: surprise.SurpriseState
+    progress: progress.ProgressState
+    diverged: jax.Array
+    params: GroupParams
+
+
+class HordeState(NamedTuple):
+    """All learners of a horde: one GroupState per feature group, in `Horde.groups` order."""
+
+    groups: tuple[GroupState, ...]
+
+
+class HordeInfo(NamedTuple):
+    """What one horde step reports, per GVF in question order, and per target policy.
+
+    Attributes:
+      delta: TD error δₜ, [M].
+      z: surprise Zₜ (or |Zₜ|), NaN for a diverged learner, [M].
+      rupee: RUPEE, NaN for a diverged learner, [M].
+      mspbe: the online MSPBE estimate, NaN for a diverged learner, [M].
+      prediction: the new prediction wₜ₊₁ᵀxₜ₊₁, [M].
+      rho: the importance-sampling ratio used, [M].
+      diverged: bool, the learner's state stopped being finite (it is then frozen), [M].
+      policy_z: for each target policy the largest Z among its non-diverged GVFs (-inf when it
+        has none), [P]: the score `behavior.switch` takes.
+    """
+
+    delta: jax.Array
+    z: jax.Array
+    rupee: jax.Array
+    mspbe: jax.Array
+    prediction: jax.Array
+    rho: jax.Array
+    diverged: jax.Array
+    policy_z: jax.Array
+
+
+@dataclasses.dataclass(frozen=True)
+class _Group:
+    name: str
+    num_features: int
+    num_active: int
+    questions: tuple[int, ...]  # indices into spec.questions
+
+
+def _fail(message: str) -> None:
+    raise ValueError(f"HordeSpec: {message}")
+
+
+def _validate(spec: HordeSpec) -> None:
+    for what, names in (("signals", spec.signals), ("policies", spec.policies)):
+        if not names:
+            _fail(f"{what} is empty; name at least one")
+        if len(set(names)) != len(names):
+            _fail(f"{what} has repeated names: {list(names)}")
+    if not spec.features:
+        _fail("features is empty; name at least one group as name -> (num_features, num_active)")
+    for name, size in spec.features.items():
+        if (
+            not isinstance(size, tuple | list)
+            or len(size) != 2
+            or not all(isinstance(v, int) for v in size)
+        ):
+            _fail(f"features[{name!r}] must be (num_features, num_active) ints, got {size!r}")
+        n, m = size
+        if n < 1 or not 1 <= m:
+            _fail(f"features[{name!r}] = {size!r}: need num_features >= 1 and num_active >= 1")
+    if not spec.questions:
+        _fail("questions is empty")
+    names = [q.name for q in spec.questions]
+    if len(set(names)) != len(names):
+        _fail("question names must be unique")
+    for i, q in enumerate(spec.questions):
+        where = f"questions[{i}] ({q.name!r})"
+        for field, value, allowed in (
+            ("cumulant", q.cumulant, spec.signals),
+            ("policy", q.policy, spec.policies),
+            ("features", q.features, tuple(spec.features)),
+        ):
+            if value not in allowed:
+                _fail(f"{where}.{field} = {value!r} is not one of {list(allowed)}")
+        if q.terminal is not None and q.terminal not in spec.signals:
+            _fail(f"{where}.terminal = {q.terminal!r} is not None or one of {list(spec.signals)}")
+        for field, low, high in (("gamma", 0, 1), ("lam", 0, 1), ("alpha", 0, None)):
+            value = getattr(q, field)
+            if not (value >= low and (high is None or value <= high)):
+                allowed = f"[{low}, {high}]" if high is not None else f">= {low}"
+                _fail(f"{where}.{field} must be in {allowed}, got {value}")
+        if not q.beta >= 0:
+            _fail(f"{where}.beta must be >= 0, got {q.beta}")
+    if not 0 < spec.surprise_decay <= 1:
+        _fail(f"surprise_decay must be in (0, 1], got {spec.surprise_decay}")
+    if not 0 < spec.progress_decay <= 1:
+        _fail(f"progress_decay must be in (0, 1], got {spec.progress_decay}")
+    if not spec.surprise_eps >= 0:
+        _fail(f"surprise_eps must be >= 0, got {spec.surprise_eps}")
+
+
+class Horde:
+    """A validated horde: the static layout of a HordeSpec and its jittable update.
+
+    The object is hashable and holds no arrays, so `jax.jit(horde.update)` compiles once per
+    horde and a horde can be closed over inside `lax.scan`.
+    """
+
+    def __init__(self, spec: HordeSpec):
+        _validate(spec)
+        self.spec = spec
+        groups = []
+        for name, (n, m) in spec.features.items():
+            members = tuple(i for i, q in enumerate(spec.questions) if q.features == name)
+            if members:
+                groups.append(_Group(name, n, m, members))
+        self.groups: tuple[_Group, ...] = tuple(groups)
+        order = np.concatenate([np.asarray(g.questions) for g in self.groups])
+        # outputs are computed group by group; this gathers them back into question order
+        self._inverse = np.argsort(order).astype(np.int32)
+
+    @property
+    def num_gvfs(self) -> int:
+        return len(self.spec.questions)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(q.name for q in self.spec.questions)
+
+    def init(self, dtype=jnp.float32) -> HordeState:
+        """Zero weights, traces and statistics for every GVF, with its numbers as arrays."""
+        spec = self.spec
+        signal = {s: i for i, s in enumerate(spec.signals)}
+        policy = {p: i for i, p in enumerate(spec.policies)}
+        groups = []
+        for g in self.groups:
+            qs = [spec.questions[i] for i in g.questions]
+            size = len(qs)
+
+            def column(values, dtype_=dtype):
+                return jnp.asarray(np.asarray(values), dtype_)
+
+            params = GroupParams(
+                cumulant=column([signal[q.cumulant] for q in qs], jnp.int32),
+                terminal=column(
+                    [-1 if q.terminal is None else signal[q.terminal] for q in qs], jnp.int32
+                ),
+                policy=column([policy[q.policy] for q in qs], jnp.int32),
+                gamma=column([q.gamma for q in qs]),
+                alpha=column([q.alpha / g.num_active for q in qs]),
+                beta=column([q.beta / g.num_active for q in qs]),
+                lam=column([q.lam for q in qs]),
+            )
+            zeros = jnp.zeros((size, g.num_features), dtype)
+            groups.append(
+                GroupState(
+                    learner=gtd.GTDState(w=zeros, h=zeros, e=zeros),
+                    surprise=surprise.init((size,), dtype),
+                    progress=progress.ProgressState(dex=zeros, weight=jnp.zeros((size,), dtype)),
+                    diverged=jnp.zeros((size,), bool),
+                    params=params,
+                )
+            )
+        return HordeState(groups=tuple(groups))
+
+    def _check(self, state, x, x_next, signals, signals_next, pi, action, mu) -> None:
+        if len(state.groups) != len(self.groups):
+            raise ValueError(
+                f"state: has {len(state.groups)} groups, this horde has {len(self.groups)}"
+            )
+        for name, feats in (("x", x), ("x_next", x_next)):
+            if not isinstance(feats, Mapping):
+                raise ValueError(f"{name}: expected a mapping of feature group name -> indices")
+            for g in self.groups:
+                if g.name not in feats:
+                    raise ValueError(f"{name}: no indices for feature group {g.name!r}")
+                check_shape(f"{name}[{g.name!r}]", feats[g.name], (g.num_active,), "active count")
+        num_signals = len(self.spec.signals)
+        check_shape("signals", signals, (num_signals,), f"one value per signal {self.spec.signals}")
+        check_shape("signals_next", signals_next, (num_signals,), "as signals")
+        if jnp.ndim(pi) != 2 or jnp.shape(pi)[0] != len(self.spec.policies):
+            raise ValueError(
+                f"pi: expected shape ({len(self.spec.policies)}, num_actions), one row "
+                f"π(·|xₜ) per target policy {self.spec.policies}, got {jnp.shape(pi)}"
+            )
+        check_scalar("action", action)
+        check_scalar("mu", mu)
+        check_range("mu", mu, 0.0, 1.0, closed_low=False)
+        check_range("pi", pi, 0.0, 1.0)
+
+    def update(
+        self, state: HordeState, *, x, x_next, signals, signals_next, pi, action, mu
+    ) -> tuple[HordeState, HordeInfo]:
+        """Advance every GVF by one GTD(λ) step on the transition (xₜ, Aₜ, xₜ₊₁).
+
+        For GVF i on feature group g, with binary features given as active indices:
+
+            ρᵢ = πᵢ(Aₜ|xₜ) / μ(Aₜ|xₜ)
+            γᵢ(x) = 0 if its terminal signal is non-zero at x, else γᵢ
+            cᵢ = signals_next[cumulant of i]
+            (wᵢ, hᵢ, eᵢ), δᵢ = gtd.update with αᵢ = α/m_g, βᵢ = β/m_g   (m_g active features)
+            Zᵢ = surprise.update(δᵢ),  RUPEEᵢ, MSPBEᵢ = progress.update(δᵢ, eᵢ, hᵢ)
+            policy_z[p] = max over non-diverged i with πᵢ = p of Zᵢ
+
+        Args:
+          state: HordeState from `init` or a previous update.
+          x: feature group name -> int32 [m_g] active indices at t.
+          x_next: the same at t+1.
+          signals: float [S], the signals at t (decide γₜ).
+          signals_next: float [S], the signals at t+1 (the cumulant and γₜ₊₁).
+          pi: [P, A], each target policy's action distribution π(·|xₜ).
+          action: int [], the action Aₜ the behaviour took.
+          mu: [], μ(Aₜ|xₜ) as reported by the behaviour that took it, in (0, 1].
+
+        Returns:
+          (new state, HordeInfo).
+
+        Note:
+          Equal to `gtd.update` on the dense features to floating-point rounding (tested), but it
+          reads features through their indices: wᵀx is a gather, and the x-shaped terms of the
+          updates are scatter-adds. A learner whose new state or δ is not finite keeps its last
+          finite state and is flagged `diverged`; it no longer counts in `policy_z`.
+
+        References:
+          Sutton, Modayil, Delp, Degris, Pilarski, White & Precup, "Horde: a scalable real-time
+          architecture for learning knowledge from unsupervised sensorimotor interaction", 2011.
+          White, Modayil & Sutton, "Surprise and Curiosity for Big Data Robotics", 2014.
+        """
+        self._check(state, x, x_next, signals, signals_next, pi, action, mu)
+        spec = self.spec
+        outputs, groups = [], []
+        for g, gs in zip(self.groups, state.groups, strict=True):
+            dtype = gs.learner.w.dtype
+            sig = jnp.asarray(signals, dtype)
+            sig_next = jnp.asarray(signals_next, dtype)
+            pi_a = jnp.asarray(pi, dtype)[:, jnp.asarray(action, jnp.int32)]
+            new, out = _group_update(
+                gs,
+                idx=jnp.asarray(x[g.name], jnp.int32),
+                idx_next=jnp.asarray(x_next[g.name], jnp.int32),
+                signals=sig,
+                signals_next=sig_next,
+                pi_a=pi_a,
+                mu=jnp.asarray(mu, dtype),
+                spec=spec,
+            )
+            groups.append(new)
+            outputs.append(out)
+        cat = [jnp.concatenate(parts)[self._inverse] for parts in zip(*outputs, strict=True)]
+        delta, z, rupee, mspbe, prediction, rho, diverged, policy = cat
+        live_z = jnp.where(diverged | jnp.isnan(z), -jnp.inf, z)
+        policy_z = jax.ops.segment_max(live_z, policy, num_segments=len(spec.policies))
+        info = HordeInfo(
+            delta=delta,
+            z=z,
+            rupee=rupee,
+            mspbe=mspbe,
+            prediction=prediction,
+            rho=rho,
+            diverged=diverged,
+            policy_z=policy_z,
+        )
+        return HordeState(groups=tuple(groups)), info
+
+    def reset(self, state: HordeState, which) -> HordeState:
+        """Zero the weights, traces and statistics of the GVFs where `which` [M] is True.
+
+        Clears their `diverged` flag too; the other GVFs are untouched.
+        """
+        check_shape("which", which, (self.num_gvfs,), "one flag per GVF")
+        which = jnp.asarray(which, bool)
+        groups = []
+        for g, gs in zip(self.groups, state.groups, strict=True):
+            mask = which[jnp.asarray(g.questions)]
+
+            def clear(leaf, mask=mask):
+                shaped = mask.reshape(mask.shape + (1,) * (leaf.ndim - 1))
+                return jnp.where(shaped, jnp.zeros_like(leaf), leaf)
+
+            learned = (gs.learner, gs.surprise, gs.progress, gs.diverged)
+            learner, surp, prog, diverged = jax.tree.map(clear, learned)
+            groups.append(
+                gs._replace(learner=learner, surprise=surp, progress=prog, diverged=diverged)
+            )
+        return HordeState(groups=tuple(groups))
+
+
+def _terminated_gamma(params: GroupParams, signals):
+    """γ per GVF at a state: 0 where the GVF's terminal signal is non-zero, else its γ."""
+    has_terminal = params.terminal >= 0
+    flag = signals[jnp.maximum(params.terminal, 0)] != 0
+    return jnp.where(has_terminal & flag, jnp.zeros_like(params.gamma), params.gamma)
+
+
+def _group_update(gs: GroupState, *, idx, idx_next, signals, signals_next, pi_a, mu, spec):
+    """The batched GTD(λ) step of one feature group on shared active indices."""
+    p = gs.params
+    w, h, e = gs.learner
+    rho = pi_a[p.policy] / mu
+    gamma = _terminated_gamma(p, signals)
+    gamma_next = _terminated_gamma(p, signals_next)
+    cumulant = signals_next[p.cumulant]
+    lam = p.lam
+
+    # eₜ = ρ(xₜ + γₜλeₜ₋₁): decay densely, then add ρ at the active indices
+    e_new = (rho * gamma * lam)[:, None] * e
+    e_new = e_new.at[:, idx].add(jnp.broadcast_to(rho[:, None], (rho.shape[0], idx.shape[0])))
+    wx = jnp.sum(w[:, idx], axis=1)
+    wx_next = jnp.sum(w[:, idx_next], axis=1)
+    delta = cumulant + gamma_next * wx_next - wx
+    eh = jnp.sum(e_new * h, axis=1)
+    xh = jnp.sum(h[:, idx], axis=1)
+
+    w_new = w + (p.alpha * delta)[:, None] * e_new
+    correction = -p.alpha * gamma_next * (1 - lam) * eh
+    w_new = w_new.at[:, idx_next].add(
+        jnp.broadcast_to(correction[:, None], (rho.shape[0], idx_next.shape[0]))
+    )
+    h_new = h + (p.beta * delta)[:, None] * e_new
+    h_new = h_new.at[:, idx].add(
+        jnp.broadcast_to((-p.beta * xh)[:, None], (rho.shape[0], idx.shape[0]))
+    )
+
+    finite = (
+        jnp.isfinite(delta)
+        & jnp.all(jnp.isfinite(w_new), axis=1)
+        & jnp.all(jnp.isfinite(h_new), axis=1)
+        & jnp.all(jnp.isfinite(e_new), axis=1)
+    )
+    diverged = gs.diverged | ~finite
+    keep = diverged[:, None]
+    learner = gtd.GTDState(
+        w=jnp.where(keep, w, w_new), h=jnp.where(keep, h, h_new), e=jnp.where(keep, e, e_new)
+    )
+
+    surp, z = surprise.update(
+        gs.surprise,
+        jnp.where(diverged, 0.0, delta),
+        decay=spec.surprise_decay,
+        eps=spec.surprise_eps,
+        unsigned=spec.unsigned_surprise,
+    )
+    surp = jax.tree.map(lambda new, old: jnp.where(diverged, old, new), surp, gs.surprise)
+    z = jnp.where(diverged, jnp.nan, z)
+
+    prog, pinfo = jax.vmap(
+        lambda s, d, e_, h_: progress.update(s, delta=d, e=e_, h=h_, decay=spec.progress_decay)
+    )(gs.progress, jnp.where(diverged, 0.0, delta), learner.e, learner.h)
+    prog = jax.tree.map(
+        lambda new, old: jnp.where(diverged.reshape((-1,) + (1,) * (new.ndim - 1)), old, new),
+        prog,
+        gs.progress,
+    )
+    prediction = jnp.sum(learner.w[:, idx_next], axis=1)
+
+    new = gs._replace(learner=learner, surprise=surp, progress=prog, diverged=diverged)
+    rupee = jnp.where(diverged, jnp.nan, pinfo.rupee)
+    mspbe = jnp.where(diverged, jnp.nan, pinfo.mspbe)
+    out = (delta, z, rupee, mspbe, prediction, rho, diverged, p.policy)
+    return new, out

@@ -1,0 +1,107 @@
+"""The horde update, one GVF at a time, in plain NumPy float64: the executable specification.
+
+It takes the same HordeSpec as `curio.core.horde` (read through its attributes only), keeps one
+dict of state per question, builds each feature vector densely from its active indices, and calls
+the single-learner references in a loop.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from curio.reference.gtd import gtd_init, gtd_update
+from curio.reference.progress import progress_init, progress_update
+from curio.reference.surprise import surprise_init, surprise_update
+
+
+def dense(indices, num_features: int) -> np.ndarray:
+    """The binary feature vector with ones at `indices` (a repeated index counts twice)."""
+    return np.bincount(np.asarray(indices), minlength=num_features).astype(np.float64)
+
+
+def horde_init(spec) -> list[dict]:
+    """One state dict per question, in question order."""
+    states = []
+    for q in spec.questions:
+        n = spec.features[q.features][0]
+        states.append(
+            {
+                "gtd": gtd_init(n),
+                "surprise": surprise_init(),
+                "progress": progress_init(n),
+                "diverged": False,
+            }
+        )
+    return states
+
+
+def _gamma(q, signals, spec) -> float:
+    if q.terminal is not None and signals[spec.signals.index(q.terminal)] != 0:
+        return 0.0
+    return q.gamma
+
+
+def horde_update(spec, states, *, x, x_next, signals, signals_next, pi, action, mu):
+    """One step of every GVF; returns (new states, info dict of per-GVF lists and policy_z)."""
+    info = {k: [] for k in ("delta", "z", "rupee", "mspbe", "prediction", "rho", "diverged")}
+    new_states = []
+    for q, s in zip(spec.questions, states, strict=True):
+        n, m = spec.features[q.features]
+        xt = dense(x[q.features], n)
+        xt1 = dense(x_next[q.features], n)
+        rho = pi[spec.policies.index(q.policy)][action] / mu
+        cumulant = signals_next[spec.signals.index(q.cumulant)]
+        learner, delta = gtd_update(
+            s["gtd"],
+            x=xt,
+            x_next=xt1,
+            cumulant=cumulant,
+            gamma=_gamma(q, signals, spec),
+            gamma_next=_gamma(q, signals_next, spec),
+            rho=rho,
+            alpha=q.alpha / m,
+            beta=q.beta / m,
+            lam=q.lam,
+        )
+        finite = math.isfinite(delta) and all(np.all(np.isfinite(v)) for v in learner.values())
+        diverged = s["diverged"] or not finite
+        if diverged:
+            # a learner that stopped being finite keeps its last finite state, and says so
+            new = dict(s, diverged=True)
+            z = rupee = mspbe = math.nan
+        else:
+            surp, z = surprise_update(
+                s["surprise"],
+                delta,
+                decay=spec.surprise_decay,
+                eps=spec.surprise_eps,
+                unsigned=spec.unsigned_surprise,
+            )
+            prog, rupee, mspbe = progress_update(
+                s["progress"],
+                delta=delta,
+                e=learner["e"],
+                h=learner["h"],
+                decay=spec.progress_decay,
+            )
+            new = {"gtd": learner, "surprise": surp, "progress": prog, "diverged": False}
+        new_states.append(new)
+        info["delta"].append(delta)
+        info["z"].append(z)
+        info["rupee"].append(rupee)
+        info["mspbe"].append(mspbe)
+        info["prediction"].append(float(new["gtd"]["w"] @ xt1))
+        info["rho"].append(rho)
+        info["diverged"].append(diverged)
+    policy_z = []
+    for p in spec.policies:
+        live = [
+            z
+            for q, z, d in zip(spec.questions, info["z"], info["diverged"], strict=True)
+            if q.policy == p and not d
+        ]
+        policy_z.append(max(live) if live else -math.inf)
+    info["policy_z"] = policy_z
+    return new_states, info
