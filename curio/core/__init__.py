@@ -1,0 +1,46 @@
+"""curio.core: the pure learning math of GVFs, light enough for a Raspberry Pi.
+
+Imports only jax and numpy. The public contract (see DESIGN.md):
+
+    from curio.core import gtd, surprise, behavior
+    state = gtd.init(num_features)
+    state, delta = gtd.update(state, x=..., x_next=..., cumulant=..., gamma=..., gamma_next=...,
+                              rho=..., alpha=..., beta=..., lam=...)
+    s, z = surprise.update(s, delta)
+    j = behavior.switch(key, current, z, tau=0.2)
+"""
+
+from curio.core import behavior, gtd, horde, progress, surprise, td, tiles
+from curio.core.behavior import BehaviorOutput, CuriousState, NonReactiveState
+from curio.core.gtd import GTDState
+from curio.core.horde import Horde, HordeInfo, HordeSpec, HordeState, Question
+from curio.core.progress import ProgressInfo, ProgressState
+from curio.core.surprise import SurpriseState
+from curio.core.td import TDState
+from curio.core.tiles import HashedTiler, PixelTiler, UniformTiler
+
+__all__ = [
+    "BehaviorOutput",
+    "CuriousState",
+    "GTDState",
+    "HashedTiler",
+    "Horde",
+    "HordeInfo",
+    "HordeSpec",
+    "HordeState",
+    "NonReactiveState",
+    "PixelTiler",
+    "ProgressInfo",
+    "ProgressState",
+    "Question",
+    "SurpriseState",
+    "TDState",
+    "UniformTiler",
+    "behavior",
+    "gtd",
+    "horde",
+    "progress",
+    "surprise",
+    "td",
+    "tiles",
+]

@@ -412,16 +412,16 @@ def nonreactive_step(
     def pick(*cases):
         return jnp.stack([jnp.asarray(c, jnp.int32) for c in cases])[rule]
 
-    turned_left = steps_left - 1
+    countdown = steps_left - 1
     new_state = NonReactiveState(
         mode=pick(
             MODE_TURN_AWAY,
-            jnp.where(turned_left > 0, MODE_TURN_AWAY, MODE_FORWARD),
+            jnp.where(countdown > 0, MODE_TURN_AWAY, MODE_FORWARD),
             jnp.where(action == FORWARD, MODE_FORWARD, MODE_FREE_ROTATE),
             jnp.where(action == ROTATE_CCW, MODE_FREE_ROTATE, MODE_FORWARD),
         ),
         turn=pick(action, turn, turn, turn),
-        steps_left=pick(turn_steps, turned_left, steps_left, steps_left),
+        steps_left=pick(turn_steps, countdown, steps_left, steps_left),
     )
     output = BehaviorOutput(action=action, mu=mu, probs=probs, policy=jnp.asarray(-1, jnp.int32))
     return new_state, output

@@ -49,8 +49,8 @@ def init(num_features: int, dtype=jnp.float32) -> GTDState:
     """
     if not isinstance(num_features, int) or isinstance(num_features, bool) or num_features < 1:
         raise ValueError(f"num_features must be a positive int, got {num_features!r}")
-    zeros = jnp.zeros((num_features,), dtype)
-    return GTDState(w=zeros, h=zeros, e=zeros)
+    # separate buffers, so a caller may donate the state to a jitted update
+    return GTDState(*(jnp.zeros((num_features,), dtype) for _ in GTDState._fields))
 
 
 def update(

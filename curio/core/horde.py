@@ -271,12 +271,16 @@ class Horde:
                 beta=column([q.beta / g.num_active for q in qs]),
                 lam=column([q.lam for q in qs]),
             )
-            zeros = jnp.zeros((size, g.num_features), dtype)
+
+            def zeros(*shape):  # a new buffer each, so the state can be donated
+                return jnp.zeros(shape, dtype)
+
+            n = g.num_features
             groups.append(
                 GroupState(
-                    learner=gtd.GTDState(w=zeros, h=zeros, e=zeros),
+                    learner=gtd.GTDState(w=zeros(size, n), h=zeros(size, n), e=zeros(size, n)),
                     surprise=surprise.init((size,), dtype),
-                    progress=progress.ProgressState(dex=zeros, weight=jnp.zeros((size,), dtype)),
+                    progress=progress.ProgressState(dex=zeros(size, n), weight=zeros(size)),
                     diverged=jnp.zeros((size,), bool),
                     params=params,
                 )

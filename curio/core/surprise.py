@@ -37,8 +37,7 @@ def init(shape, dtype=jnp.float32) -> SurpriseState:
     shape = (shape,) if isinstance(shape, int) else tuple(shape)
     if any((not isinstance(d, int)) or d < 0 for d in shape):
         raise ValueError(f"shape must be a tuple of non-negative ints, got {shape!r}")
-    zeros = jnp.zeros(shape, dtype)
-    return SurpriseState(mean=zeros, var=zeros)
+    return SurpriseState(mean=jnp.zeros(shape, dtype), var=jnp.zeros(shape, dtype))
 
 
 def update(

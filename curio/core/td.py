@@ -45,8 +45,7 @@ def init(num_features: int, dtype=jnp.float32) -> TDState:
     """
     if not isinstance(num_features, int) or isinstance(num_features, bool) or num_features < 1:
         raise ValueError(f"num_features must be a positive int, got {num_features!r}")
-    zeros = jnp.zeros((num_features,), dtype)
-    return TDState(w=zeros, e=zeros)
+    return TDState(*(jnp.zeros((num_features,), dtype) for _ in TDState._fields))
 
 
 def update(

@@ -64,9 +64,10 @@ def test_constants_match_reference():
 @st.composite
 def switch_cases(draw):
     num_policies = draw(st.sampled_from([1, 3, 5]))  # few shapes: switch_jit compiles 3 times
-    tau = draw(st.floats(-2, 2, width=32))
+    # No subnormals: XLA on CPU flushes them to zero, so -1e-43 >= 0 there but not in NumPy.
+    tau = draw(st.floats(-2, 2, width=32, allow_subnormal=False))
     score = st.one_of(
-        st.floats(-3, 3, width=32),
+        st.floats(-3, 3, width=32, allow_subnormal=False),
         st.just(tau),  # ties with the threshold: >= holds
         st.sampled_from([np.nan, np.inf, -np.inf]),
     )

@@ -1,0 +1,435 @@
+"""The horde against the NumPy reference horde and against vmap(gtd.update) on dense features."""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from curio.core import behavior, gtd, horde, tiles
+from curio.reference.horde import dense, horde_init, horde_update
+from tests.helpers import assert_compiles_once, x64
+
+SIGNALS = ("current", "one", "bump")
+POLICIES = ("rotate", "forward", "idle")  # "idle" has no GVF: its policy_z is -inf
+A = 5
+FEATURES = {"a": (8, 2), "b": (12, 3)}
+QUESTIONS = (
+    horde.Question("rot", cumulant="current", policy="rotate", features="a", gamma=0.8),
+    horde.Question(
+        "fwd", cumulant="one", policy="forward", features="b", gamma=0.95, terminal="bump"
+    ),
+    horde.Question(
+        "rot_b",
+        cumulant="current",
+        policy="rotate",
+        features="b",
+        gamma=0.5,
+        lam=0.0,
+        alpha=0.3,
+        beta=0.1,
+    ),
+    horde.Question(
+        "bump",
+        cumulant="bump",
+        policy="forward",
+        features="a",
+        gamma=0.9,
+        terminal="bump",
+        lam=1.0,
+    ),
+    horde.Question("one", cumulant="one", policy="rotate", features="a", gamma=0.0, beta=0.0),
+)
+SPEC = horde.HordeSpec(signals=SIGNALS, policies=POLICIES, features=FEATURES, questions=QUESTIONS)
+HORDE = horde.Horde(SPEC)
+T = 6
+
+
+def make_stream(seed: int, *, stochastic: bool = True):
+    """Random transitions: indices with repeats, bumps, stochastic targets, any action and μ."""
+    rng = np.random.default_rng(seed)
+    idx = {g: rng.integers(0, n, (T + 1, m)) for g, (n, m) in FEATURES.items()}
+    sig = np.stack(
+        [rng.normal(-500, 100, T + 1), np.ones(T + 1), rng.integers(0, 2, T + 1)], axis=1
+    )
+    if stochastic:
+        pi = rng.dirichlet(np.ones(A), size=(T, len(POLICIES)))
+    else:
+        pi = np.eye(A)[rng.integers(0, A, (T, len(POLICIES)))]
+    return dict(
+        x={g: v[:-1].astype(np.int32) for g, v in idx.items()},
+        x_next={g: v[1:].astype(np.int32) for g, v in idx.items()},
+        signals=sig[:-1],
+        signals_next=sig[1:],
+        pi=pi,
+        action=rng.integers(0, A, T).astype(np.int32),
+        mu=rng.uniform(0.05, 1.0, T),
+    )
+
+
+@jax.jit
+def scan_horde(state, stream):
+    def step(s, inputs):
+        s, info = HORDE.update(s, **inputs)
+        return s, (s, info)
+
+    return jax.lax.scan(step, state, stream)[1]
+
+
+def run_core(stream, dtype):
+    stream = jax.tree.map(
+        lambda v: jnp.asarray(v, jnp.int32 if v.dtype.kind == "i" else dtype), stream
+    )
+    return scan_horde(HORDE.init(dtype), stream)
+
+
+def run_reference(stream):
+    states, infos = horde_init(SPEC), []
+    for t in range(T):
+        step = jax.tree.map(lambda v, t=t: v[t], stream)
+        step["action"] = int(step["action"])
+        states, info = horde_update(SPEC, states, **step)
+        infos.append((states, info))
+    return infos
+
+
+def core_weights(states, t):
+    """w of every GVF at step t, in question order, from the grouped core state."""
+    out = [None] * HORDE.num_gvfs
+    for g, gs in zip(HORDE.groups, states.groups, strict=True):
+        for row, q in enumerate(g.questions):
+            out[q] = (gs.learner.w[t, row], gs.learner.h[t, row], gs.learner.e[t, row])
+    return out
+
+
+def assert_matches_reference(stream, dtype, rtol, atol):
+    states, infos = run_core(stream, dtype)
+    for t, (ref_states, ref) in enumerate(run_reference(stream)):
+        for name in ("delta", "z", "rupee", "mspbe", "prediction", "rho"):
+            got = np.asarray(getattr(infos, name)[t])
+            scale = 1 + np.max(np.abs(ref[name]))
+            np.testing.assert_allclose(got, ref[name], rtol=rtol, atol=atol * scale, err_msg=name)
+        np.testing.assert_array_equal(infos.diverged[t], ref["diverged"])
+        np.testing.assert_allclose(infos.policy_z[t], ref["policy_z"], rtol=rtol, atol=atol)
+        for (w, h, e), s in zip(core_weights(states, t), ref_states, strict=True):
+            for got, want in zip(
+                (w, h, e), (s["gtd"]["w"], s["gtd"]["h"], s["gtd"]["e"]), strict=True
+            ):
+                scale = 1 + np.max(np.abs(want))
+                np.testing.assert_allclose(got, want, rtol=rtol, atol=atol * scale)
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), stochastic=st.booleans())
+def test_matches_reference_float64(seed, stochastic):
+    with x64():
+        assert_matches_reference(
+            make_stream(seed, stochastic=stochastic), jnp.float64, 1e-10, 1e-10
+        )
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_matches_reference_float32(seed):
+    # float32 against float64; cumulants of size ~500 make w large, hence the relative tolerance
+    assert_matches_reference(make_stream(seed), jnp.float32, 2e-4, 2e-4)
+
+
+def test_equals_vmapped_contract_on_dense_features():
+    """Each group's update equals jax.vmap(gtd.update) over its GVFs on the dense features."""
+    stream = make_stream(7)
+    states, infos = run_core(stream, jnp.float32)
+    sig, sig_next = stream["signals"], stream["signals_next"]
+    for g, group in zip(HORDE.groups, HORDE.init().groups, strict=True):
+        p = group.params
+        learner = group.learner
+        n = g.num_features
+        for t in range(T):
+            x = tiles.to_dense(jnp.asarray(stream["x"][g.name][t]), n)
+            x_next = tiles.to_dense(jnp.asarray(stream["x_next"][g.name][t]), n)
+            gamma = np.where((p.terminal >= 0) & (sig[t][p.terminal] != 0), 0.0, p.gamma)
+            gamma_next = np.where((p.terminal >= 0) & (sig_next[t][p.terminal] != 0), 0.0, p.gamma)
+            rho = stream["pi"][t][p.policy, stream["action"][t]] / stream["mu"][t]
+            learner, delta = jax.vmap(
+                lambda s, c, gm, gn, r, a, b, l, x=x, x_next=x_next: gtd.update(
+                    s,
+                    x=x,
+                    x_next=x_next,
+                    cumulant=c,
+                    gamma=gm,
+                    gamma_next=gn,
+                    rho=r,
+                    alpha=a,
+                    beta=b,
+                    lam=l,
+                )
+            )(
+                learner,
+                jnp.asarray(sig_next[t][p.cumulant], jnp.float32),
+                jnp.asarray(gamma, jnp.float32),
+                jnp.asarray(gamma_next, jnp.float32),
+                jnp.asarray(rho, jnp.float32),
+                p.alpha,
+                p.beta,
+                p.lam,
+            )
+            gs = states.groups[HORDE.groups.index(g)]
+            for got, want in zip(
+                (gs.learner.w[t], gs.learner.h[t], gs.learner.e[t]), learner, strict=True
+            ):
+                np.testing.assert_allclose(
+                    got, want, rtol=1e-5, atol=1e-5 * (1 + np.abs(want).max())
+                )
+            np.testing.assert_allclose(
+                infos.delta[t][np.asarray(g.questions)], delta, rtol=1e-5, atol=1e-3
+            )
+
+
+def test_policy_surprise_is_the_largest_z_on_each_policy():
+    _, infos = run_core(make_stream(3), jnp.float32)
+    z, pz = np.asarray(infos.z), np.asarray(infos.policy_z)
+    on = {p: [i for i, q in enumerate(QUESTIONS) if q.policy == p] for p in POLICIES}
+    for t in range(T):
+        np.testing.assert_allclose(pz[t, 0], z[t, on["rotate"]].max())
+        np.testing.assert_allclose(pz[t, 1], z[t, on["forward"]].max())
+        assert pz[t, 2] == -np.inf
+
+
+def test_step_sizes_are_divided_by_the_active_count():
+    p = {g.name: gs.params for g, gs in zip(HORDE.groups, HORDE.init().groups, strict=True)}
+    np.testing.assert_allclose(p["a"].alpha, [0.05 / 2] * 3)
+    np.testing.assert_allclose(p["b"].alpha, [0.05 / 3, 0.3 / 3])
+    np.testing.assert_allclose(p["b"].beta, [0.0005 / 3, 0.1 / 3])
+
+
+def test_outputs_follow_question_order():
+    assert HORDE.names == tuple(q.name for q in QUESTIONS)
+    _, infos = run_core(make_stream(5), jnp.float32)
+    # rho of each GVF is its own policy's probability of the action over μ
+    stream = make_stream(5)
+    for t in range(T):
+        for i, q in enumerate(QUESTIONS):
+            want = stream["pi"][t][POLICIES.index(q.policy), stream["action"][t]] / stream["mu"][t]
+            np.testing.assert_allclose(infos.rho[t][i], want, rtol=1e-5)
+
+
+def test_second_call_compiles_nothing():
+    f = jax.jit(HORDE.update)
+    state = HORDE.init()
+    calls = []
+    for seed in range(3):
+        step = jax.tree.map(lambda v: v[0], make_stream(seed))
+        step = jax.tree.map(
+            lambda v: jnp.asarray(v, jnp.int32 if v.dtype.kind == "i" else jnp.float32), step
+        )
+        calls.append(((state,), step))
+    assert_compiles_once(f, *calls)
+
+
+def test_vmap_over_independent_hordes_equals_a_loop():
+    streams = [make_stream(s) for s in range(3)]
+    step = [jax.tree.map(lambda v: v[0], s) for s in streams]
+    batched = jax.tree.map(lambda *v: jnp.stack([jnp.asarray(a) for a in v]), *step)
+    states = jax.vmap(lambda _: HORDE.init())(jnp.arange(3))
+    _, infos = jax.jit(jax.vmap(lambda s, b: HORDE.update(s, **b)))(states, batched)
+    for i in range(3):
+        _, info = HORDE.update(HORDE.init(), **step[i])
+        np.testing.assert_allclose(infos.delta[i], info.delta, rtol=1e-6)
+        np.testing.assert_allclose(infos.z[i], info.z, rtol=1e-6)
+
+
+# --- Divergence is reported, not propagated ------------------------------------------------------
+
+
+def test_non_finite_learner_is_flagged_frozen_and_ignored():
+    stream = make_stream(11)
+    stream["signals_next"][2, 0] = np.inf  # the current reading at step 2 is garbage
+    states, infos = run_core(stream, jnp.float32)
+    current = np.array([q.cumulant == "current" for q in QUESTIONS])
+    np.testing.assert_array_equal(infos.diverged[1], False)
+    np.testing.assert_array_equal(infos.diverged[2], current)
+    np.testing.assert_array_equal(infos.diverged[-1], current)  # sticky
+    assert np.all(np.isnan(np.asarray(infos.z)[2:, current]))
+    assert np.all(np.isfinite(np.asarray(infos.z)[:, ~current]))
+    # frozen at the last finite state, and every state stays finite
+    weights = core_weights(states, T - 1)
+    before = core_weights(states, 1)
+    for i in np.flatnonzero(current):
+        for got, want in zip(weights[i], before[i], strict=True):
+            np.testing.assert_array_equal(got, want)
+    assert all(np.all(np.isfinite(leaf)) for leaf in jax.tree.leaves(states.groups[0].learner))
+    # only "one" stays live on the rotate policy: policy_z is its Z
+    one = HORDE.names.index("one")
+    np.testing.assert_allclose(infos.policy_z[-1][0], infos.z[-1][one])
+
+
+def test_reset_clears_flagged_learners_only():
+    stream = make_stream(12)
+    stream["signals_next"][0, 0] = np.nan
+    states, infos = run_core(stream, jnp.float32)
+    last = jax.tree.map(lambda v: v[-1], states)
+    flagged = np.asarray(infos.diverged[-1])
+    assert flagged.any() and not flagged.all()
+    cleared = HORDE.reset(last, flagged)
+    for g, before, after in zip(HORDE.groups, last.groups, cleared.groups, strict=True):
+        rows = flagged[np.asarray(g.questions)]
+        np.testing.assert_array_equal(after.diverged, False)
+        np.testing.assert_array_equal(after.learner.w[rows], 0.0)
+        np.testing.assert_array_equal(after.learner.w[~rows], before.learner.w[~rows])
+        np.testing.assert_array_equal(after.params.alpha, before.params.alpha)
+
+
+# --- ρ from the behaviour that acted: a known answer ---------------------------------------------
+
+
+def _off_policy_value(stale_mu: bool, steps: int = 40_000):
+    """Learn E_π[c] = π(forward) = 0.3 while a curious, ε-soft behaviour switches targets.
+
+    The GVF's target is stochastic and never followed; γ = 0, so its value is the expected
+    cumulant under π: c = 1 after a forward action. With `stale_mu` the learner is given the μ of
+    the previous step (the bug of a pipeline that lags one step). Since E_μ[1/μ(A)] is the same
+    under either target, that ρ only reweights by π, and the estimate tends to
+    E_μ[πc]/E_μ[π] = 0.3·0.44/(0.3·0.44 + 0.7·0.04) ≈ 0.82 instead of 0.3.
+    """
+    policies = ("forward", "stop", "mixed")
+    spec = horde.HordeSpec(
+        signals=("moved_forward",),
+        policies=policies,
+        features={"bias": (1, 1)},
+        questions=(
+            horde.Question(
+                "f",
+                cumulant="moved_forward",
+                policy="mixed",
+                features="bias",
+                gamma=0.0,
+                alpha=0.002,
+                beta=0.0,
+            ),
+        ),
+    )
+    h = horde.Horde(spec)
+    pi = jnp.stack(
+        [
+            behavior.one_hot(behavior.FORWARD),
+            behavior.one_hot(behavior.STOP),
+            0.3 * behavior.one_hot(behavior.FORWARD) + 0.7 * behavior.one_hot(behavior.ROTATE_CCW),
+        ]
+    )
+    x = {"bias": jnp.zeros(1, jnp.int32)}
+    low_z = jnp.full(2, -1.0)  # nobody surprised: the switch picks a target at random
+
+    def step(carry, key):
+        hs, bs, last_mu = carry
+        bs, out = behavior.curious_step(key, bs, low_z, pi[:2], tau=0.2, k=3, epsilon=0.2)
+        moved = jnp.where(out.action == behavior.FORWARD, 1.0, 0.0)[None]
+        mu = last_mu if stale_mu else out.mu
+        hs, info = h.update(
+            hs, x=x, x_next=x, signals=moved, signals_next=moved, pi=pi, action=out.action, mu=mu
+        )
+        return (hs, bs, out.mu), info.prediction[0]
+
+    carry = (h.init(), behavior.curious_init(0), jnp.float32(1.0))
+    _, v = jax.lax.scan(step, carry, jax.random.split(jax.random.key(0), steps))
+    return float(jnp.mean(v[steps // 2 :]))
+
+
+def test_rho_uses_mu_of_the_behaviour_that_acted():
+    assert abs(_off_policy_value(stale_mu=False) - 0.3) < 0.03
+    # the same pipeline with μ taken one step late learns something else: the test can fail
+    assert abs(_off_policy_value(stale_mu=True) - 0.3) > 0.1
+
+
+# --- Bad input ------------------------------------------------------------------------------------
+
+
+def spec_with(**changes):
+    fields = dict(signals=SIGNALS, policies=POLICIES, features=FEATURES, questions=QUESTIONS)
+    fields.update(changes)
+    return horde.HordeSpec(**fields)
+
+
+@pytest.mark.parametrize(
+    "changes, message",
+    [
+        (dict(signals=("a", "a")), "signals has repeated names"),
+        (dict(policies=()), "policies is empty"),
+        (dict(features={"a": (8, 0), "b": (12, 3)}), r"features\['a'\]"),
+        (dict(questions=(QUESTIONS[0], QUESTIONS[0])), "question names must be unique"),
+        (
+            dict(questions=(horde.Question("q", "nope", "rotate", "a", 0.5),)),
+            r"questions\[0\] \('q'\).cumulant = 'nope' is not one of",
+        ),
+        (
+            dict(questions=(horde.Question("q", "one", "rotate", "a", 1.5),)),
+            r"gamma must be in \[0, 1\], got 1.5",
+        ),
+        (
+            dict(questions=(horde.Question("q", "one", "rotate", "a", 0.5, lam=-0.1),)),
+            r"lam must be in \[0, 1\]",
+        ),
+        (
+            dict(questions=(horde.Question("q", "one", "rotate", "a", 0.5, alpha=-1.0),)),
+            "alpha must be in >= 0",
+        ),
+        (
+            dict(questions=(horde.Question("q", "one", "rotate", "a", 0.5, terminal="x"),)),
+            "terminal = 'x'",
+        ),
+        (dict(surprise_decay=0.0), r"surprise_decay must be in \(0, 1\]"),
+    ],
+)
+def test_bad_spec_names_the_field(changes, message):
+    with pytest.raises(ValueError, match=message):
+        horde.Horde(spec_with(**changes))
+
+
+def test_bad_update_arguments():
+    step = jax.tree.map(lambda v: v[0], make_stream(0))
+    state = HORDE.init()
+    cases = [
+        (dict(x={"a": step["x"]["a"]}), r"x: no indices for feature group 'b'"),
+        (
+            dict(x={"a": np.zeros(3, np.int32), "b": step["x"]["b"]}),
+            r"x\['a'\]: expected shape \(2,\)",
+        ),
+        (dict(signals=np.zeros(2)), r"signals: expected shape \(3,\)"),
+        (dict(pi=np.ones((2, A)) / A), r"pi: expected shape \(3, num_actions\)"),
+        (dict(mu=0.0), r"mu must be in \(0.0, 1.0\]"),
+        (dict(action=np.zeros(2, np.int32)), r"action: expected shape \(\)"),
+    ]
+    for change, message in cases:
+        with pytest.raises(ValueError, match=message):
+            HORDE.update(state, **dict(step, **change))
+
+
+def test_question_defaults_are_the_papers():
+    q = horde.Question("q", "one", "p", "f", 0.5)
+    assert (q.alpha, q.beta, q.lam) == (0.05, 0.0005, 0.9)
+    assert SPEC.surprise_decay == 0.01
+    assert math.isclose(dense(np.array([1, 1, 3]), 4).sum(), 3)
+
+
+def test_fresh_state_can_be_donated():
+    step = jax.tree.map(lambda v: v[0], make_stream(0))
+    f = jax.jit(HORDE.update, donate_argnums=0)
+    state, _ = f(HORDE.init(), **step)
+    state, info = f(state, **step)
+    assert np.all(np.isfinite(info.delta))
+    g = jax.jit(
+        lambda s: gtd.update(
+            s,
+            **{k: 0.5 for k in ("cumulant", "gamma", "gamma_next", "rho", "alpha", "beta", "lam")},
+            x=jnp.ones(3),
+            x_next=jnp.ones(3),
+        ),
+        donate_argnums=0,
+    )
+    s, _ = g(gtd.init(3))
+    s, _ = g(s)
+    assert np.all(np.isfinite(s.w))
