@@ -10,8 +10,8 @@ Example:
     >>> from curio.core import progress
     >>> p = progress.init(3)
     >>> p, info = progress.update(p, delta=2.0, e=jnp.ones(3), h=jnp.full(3, 0.5))
-    >>> float(info.mspbe), float(info.rupee)
-    (3.0, 1.7320508...)
+    >>> round(float(info.mspbe), 6), round(float(info.rupee), 6)
+    (3.0, 1.732051)
 """
 
 from __future__ import annotations

@@ -187,7 +187,8 @@ class UniformTiler:
 
     Example:
       >>> tiler = UniformTiler(0.0, 1.0, 16)
-      >>> tiler(0.5)            # Array([8], dtype=int32); tiler.num_features == 16
+      >>> tiler(0.5), tiler.num_features
+      (Array([8], dtype=int32), 16)
 
     Attributes:
       low: lower end of the tiled range (static).
@@ -283,7 +284,10 @@ class PixelTiler:
 
     Example:
       >>> tiler = PixelTiler.create(jax.random.key(0))
-      >>> tiler(frame)          # frame: uint8 [120, 160, 3] -> int32 [100]; 1,600 features
+      >>> frame = jnp.zeros((120, 160, 3), jnp.uint8)   # a black camera frame
+      >>> active = tiler(frame)                         # int32 [100]
+      >>> active.shape, tiler.num_features, bool(jnp.all(active % 16 == 0))
+      ((100,), 1600, True)
 
     Attributes:
       rows: row of each chosen pixel, int32 [num_pixels].
@@ -500,7 +504,9 @@ class HashedTiler:
 
     Example:
       >>> tiler = HashedTiler(num_tilings=8, memory_size=4096, num_inputs=2)
-      >>> tiler(jnp.array([x / 0.25, y / 0.25]))   # tiles of width 0.25 -> int32 [8]
+      >>> x, y = 0.3, -1.2                              # tiles of width 0.25 in each input
+      >>> tiler(jnp.array([x / 0.25, y / 0.25])).shape  # int32 [8], one index per tiling
+      (8,)
 
     Attributes:
       num_tilings: T, >= 1; a power of two gives the best displacements (static).

@@ -16,7 +16,8 @@ from tests.helpers import assert_compiles_once, x64
 N = 6  # features
 T = 5  # steps per stream
 STEP_KEYS = ("x", "x_next", "cumulant", "gamma", "gamma_next", "rho")
-unit = st.one_of(st.sampled_from([0.0, 1.0]), st.floats(0.0, 1.0))
+# XLA on the CPU flushes subnormal floats to zero, so they are left out
+unit = st.one_of(st.sampled_from([0.0, 1.0]), st.floats(0.0, 1.0, allow_subnormal=False))
 
 
 @st.composite
@@ -33,8 +34,8 @@ def streams(draw):
         gamma=gammas[:-1],
         gamma_next=gammas[1:],
         rho=np.array([draw(st.sampled_from([0.0, 0.5, 1.0, 2.0, 5.0])) for _ in range(T)]),
-        alpha=draw(st.floats(0.0, 0.5)),
-        beta=draw(st.floats(0.0, 0.5)),
+        alpha=draw(st.floats(0.0, 0.5, allow_subnormal=False)),
+        beta=draw(st.floats(0.0, 0.5, allow_subnormal=False)),
         lam=draw(unit),
     )
 

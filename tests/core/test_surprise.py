@@ -30,8 +30,9 @@ def scan_z(deltas, decay, eps):
 @settings(max_examples=50, deadline=None)
 @given(
     seed=st.integers(0, 2**32 - 1),
-    decay=st.one_of(st.just(0.01), st.just(1.0), st.floats(1e-4, 1.0)),
-    eps=st.one_of(st.just(1e-8), st.floats(0.0, 1.0)),
+    decay=st.one_of(st.just(0.01), st.just(1.0), st.floats(1e-4, 1.0, allow_subnormal=False)),
+    # XLA on the CPU flushes subnormal floats to zero, so they are left out
+    eps=st.one_of(st.just(1e-8), st.floats(0.0, 1.0, allow_subnormal=False)),
     scale=st.sampled_from([1e-3, 1.0, 1e3]),
 )
 def test_matches_reference_float64(seed, decay, eps, scale):

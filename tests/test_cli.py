@@ -1,0 +1,42 @@
+"""The `curio` command line."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from curio import cli
+
+
+def test_demo_writes_metrics_and_figure(tmp_path, capsys):
+    from curio.experiments import demo
+
+    metrics = demo.run(tmp_path, seeds=2, baird_steps=300, walk_steps=2000)
+    out = capsys.readouterr().out
+    assert "Baird" in out and "random walk" in out
+    saved = json.loads((tmp_path / "metrics.json").read_text())
+    assert saved == json.loads(json.dumps(metrics))
+    assert saved["baird_gtd"]["sqrt_pbe_start"] == pytest.approx(8.2214, abs=1e-4)
+    png = (tmp_path / "known_answers.png").read_bytes()
+    assert png.startswith(b"\x89PNG")
+
+
+def test_bad_arguments_say_what_is_allowed(capsys):
+    with pytest.raises(SystemExit):
+        cli.main(["demo", "--seeds", "0"])
+    assert "expected a positive integer" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        cli.main([])
+
+
+def test_core_import_stays_light():
+    code = (
+        "import sys, curio.core;"
+        "heavy = [m for m in ('matplotlib', 'brax', 'cv2', 'serial', 'flax', 'optax', 'orbax')"
+        " if m in sys.modules]; print(heavy)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
