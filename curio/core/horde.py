@@ -340,10 +340,15 @@ class Horde:
           (new state, HordeInfo).
 
         Note:
-          Equal to `gtd.update` on the dense features to floating-point rounding (tested), but it
-          reads features through their indices: wᵀx is a gather, and the x-shaped terms of the
-          updates are scatter-adds. A learner whose new state or δ is not finite keeps its last
-          finite state and is flagged `diverged`; it no longer counts in `policy_z`.
+          Equal to `gtd.update` on the dense features to floating-point rounding (tested). The
+          scalars of the step come from gathers at the active indices (wᵀx is a sum of m
+          weights) and eₜᵀhₜ = ργλ·eₜ₋₁ᵀhₜ + ρ·xₜᵀhₜ, so each vector is rewritten in one pass.
+
+          Divergence: a step whose δ, ρ or eₜᵀhₜ is not finite (a NaN or infinite cumulant, say)
+          is not applied, so the learner keeps its last finite state; a state that overflowed
+          to infinity on a step is caught on the next one. Either way the learner is flagged
+          `diverged` (sticky), reports NaN for z, rupee and mspbe, takes no further steps and no
+          longer counts in `policy_z`; `Horde.reset` clears it.
 
         References:
           Sutton, Modayil, Delp, Degris, Pilarski, White & Precup, "Horde: a scalable real-time
@@ -417,68 +422,78 @@ def _terminated_gamma(params: GroupParams, signals):
 
 
 def _group_update(gs: GroupState, *, idx, idx_next, signals, signals_next, pi_a, mu, spec):
-    """The batched GTD(λ) step of one feature group on shared active indices."""
+    """The batched GTD(λ) step of one feature group on shared active indices.
+
+    Every per-GVF scalar of the step (δ, ρ, eₜᵀhₜ, ...) is found first from gathers at the active
+    indices and one reduction over the old state; then w, h, e and ⟨δe⟩ are each rewritten once,
+    as the old vector plus scalar multiples of eₜ and of the shared features. A learner whose step
+    is not finite gets the identity coefficients instead, so it is left as it was.
+    """
     p = gs.params
     w, h, e = gs.learner
+    n = w.shape[1]
+    dtype = w.dtype
+    # the shared binary features as a [1, n] row, duplicates counted
+    x = jnp.zeros((1, n), dtype).at[0, idx].add(1)
+    x_next = jnp.zeros((1, n), dtype).at[0, idx_next].add(1)
+
     rho = pi_a[p.policy] / mu
     gamma = _terminated_gamma(p, signals)
     gamma_next = _terminated_gamma(p, signals_next)
     cumulant = signals_next[p.cumulant]
     lam = p.lam
 
-    # eₜ = ρ(xₜ + γₜλeₜ₋₁): decay densely, then add ρ at the active indices
-    e_new = (rho * gamma * lam)[:, None] * e
-    e_new = e_new.at[:, idx].add(jnp.broadcast_to(rho[:, None], (rho.shape[0], idx.shape[0])))
+    # scalars from the old state: wᵀxₜ, wᵀxₜ₊₁ and xₜᵀh by gathers, eₜ₋₁ᵀh by one reduction
     wx = jnp.sum(w[:, idx], axis=1)
     wx_next = jnp.sum(w[:, idx_next], axis=1)
-    delta = cumulant + gamma_next * wx_next - wx
-    eh = jnp.sum(e_new * h, axis=1)
     xh = jnp.sum(h[:, idx], axis=1)
+    decay = rho * gamma * lam  # eₜ = decay·eₜ₋₁ + ρ·xₜ
+    eh = decay * jnp.sum(e * h, axis=1) + rho * xh  # eₜᵀhₜ, without forming eₜ first
+    delta = cumulant + gamma_next * wx_next - wx
+    # a non-finite w, h or e makes its sum or e·h non-finite, so this also catches a state that
+    # overflowed on an earlier step
+    ok = (
+        ~gs.diverged
+        & jnp.isfinite(delta)
+        & jnp.isfinite(eh)
+        & jnp.isfinite(rho)
+        & jnp.isfinite(jnp.sum(w, axis=1))
+    )
+    diverged = ~ok
 
-    w_new = w + (p.alpha * delta)[:, None] * e_new
-    correction = -p.alpha * gamma_next * (1 - lam) * eh
-    w_new = w_new.at[:, idx_next].add(
-        jnp.broadcast_to(correction[:, None], (rho.shape[0], idx_next.shape[0]))
-    )
-    h_new = h + (p.beta * delta)[:, None] * e_new
-    h_new = h_new.at[:, idx].add(
-        jnp.broadcast_to((-p.beta * xh)[:, None], (rho.shape[0], idx.shape[0]))
-    )
+    def coef(value, identity):
+        return jnp.where(ok, value, identity)[:, None]
 
-    finite = (
-        jnp.isfinite(delta)
-        & jnp.all(jnp.isfinite(w_new), axis=1)
-        & jnp.all(jnp.isfinite(h_new), axis=1)
-        & jnp.all(jnp.isfinite(e_new), axis=1)
-    )
-    diverged = gs.diverged | ~finite
-    keep = diverged[:, None]
-    learner = gtd.GTDState(
-        w=jnp.where(keep, w, w_new), h=jnp.where(keep, h, h_new), e=jnp.where(keep, e, e_new)
-    )
+    e_new = coef(decay, 1.0) * e + coef(rho, 0.0) * x
+    w_new = w + coef(p.alpha * delta, 0.0) * e_new
+    w_new = w_new + coef(-p.alpha * gamma_next * (1 - lam) * eh, 0.0) * x_next
+    h_new = h + coef(p.beta * delta, 0.0) * e_new + coef(-p.beta * xh, 0.0) * x
+    learner = gtd.GTDState(w=w_new, h=h_new, e=e_new)
 
+    delta_ok = jnp.where(ok, delta, 0.0)
     surp, z = surprise.update(
         gs.surprise,
-        jnp.where(diverged, 0.0, delta),
+        delta_ok,
         decay=spec.surprise_decay,
         eps=spec.surprise_eps,
         unsigned=spec.unsigned_surprise,
     )
-    surp = jax.tree.map(lambda new, old: jnp.where(diverged, old, new), surp, gs.surprise)
-    z = jnp.where(diverged, jnp.nan, z)
+    surp = jax.tree.map(lambda new, old: jnp.where(ok, new, old), surp, gs.surprise)
 
-    prog, pinfo = jax.vmap(
-        lambda s, d, e_, h_: progress.update(s, delta=d, e=e_, h=h_, decay=spec.progress_decay)
-    )(gs.progress, jnp.where(diverged, 0.0, delta), learner.e, learner.h)
-    prog = jax.tree.map(
-        lambda new, old: jnp.where(diverged.reshape((-1,) + (1,) * (new.ndim - 1)), old, new),
-        prog,
-        gs.progress,
-    )
-    prediction = jnp.sum(learner.w[:, idx_next], axis=1)
+    # progress.update for every GVF, written out so ⟨δe⟩ is rewritten in the same single pass
+    beta0 = jnp.asarray(spec.progress_decay, dtype)
+    weight = jnp.where(ok, (1 - beta0) * gs.progress.weight + beta0, gs.progress.weight)
+    rate = jnp.where(ok, beta0 / weight, 0.0)
+    dex = (1 - rate)[:, None] * gs.progress.dex + (rate * delta_ok)[:, None] * e_new
+    mspbe = jnp.sum(dex * h_new, axis=1)
+    prog = progress.ProgressState(dex=dex, weight=weight)
+
+    nan = jnp.asarray(jnp.nan, dtype)
+    z = jnp.where(ok, z, nan)
+    rupee = jnp.where(ok, jnp.sqrt(jnp.abs(mspbe)), nan)
+    mspbe = jnp.where(ok, mspbe, nan)
+    prediction = jnp.sum(w_new[:, idx_next], axis=1)
 
     new = gs._replace(learner=learner, surprise=surp, progress=prog, diverged=diverged)
-    rupee = jnp.where(diverged, jnp.nan, pinfo.rupee)
-    mspbe = jnp.where(diverged, jnp.nan, pinfo.mspbe)
     out = (delta, z, rupee, mspbe, prediction, rho, diverged, p.policy)
     return new, out

@@ -65,10 +65,13 @@ def horde_update(spec, states, *, x, x_next, signals, signals_next, pi, action, 
             beta=q.beta / m,
             lam=q.lam,
         )
-        finite = math.isfinite(delta) and all(np.all(np.isfinite(v)) for v in learner.values())
-        diverged = s["diverged"] or not finite
+        # A step is applied only to a finite learner, and only if its δ, ρ and eₜᵀhₜ are finite;
+        # a state that overflowed on the previous step is caught here, one step later.
+        state_finite = all(np.all(np.isfinite(v)) for v in s["gtd"].values())
+        step_finite = all(math.isfinite(v) for v in (delta, rho, learner["e"] @ s["gtd"]["h"]))
+        diverged = s["diverged"] or not (state_finite and step_finite)
         if diverged:
-            # a learner that stopped being finite keeps its last finite state, and says so
+            # the learner keeps the state it had, and says it has diverged
             new = dict(s, diverged=True)
             z = rupee = mspbe = math.nan
         else:

@@ -433,3 +433,19 @@ def test_fresh_state_can_be_donated():
     s, _ = g(gtd.init(3))
     s, _ = g(s)
     assert np.all(np.isfinite(s.w))
+
+
+def test_overflow_is_caught_on_the_next_step():
+    stream = make_stream(13)
+    states, _ = run_core(stream, jnp.float32)
+    state = jax.tree.map(lambda v: v[0], states)
+    group = state.groups[0]
+    w = group.learner.w.at[0, 5].set(jnp.inf)  # as if the last step had overflowed
+    state = state._replace(
+        groups=(group._replace(learner=group.learner._replace(w=w)), *state.groups[1:])
+    )
+    step = jax.tree.map(lambda v: v[1], stream)
+    _, info = HORDE.update(state, **step)
+    first = HORDE.groups[0].questions[0]
+    assert bool(info.diverged[first]) and int(np.sum(info.diverged)) == 1
+    assert np.isnan(info.z[first]) and np.isfinite(info.policy_z[0])
