@@ -45,9 +45,14 @@ def test_matches_reference_float64(seed, decay, eps, scale):
             ref, z = surprise_update(ref, deltas[t, i], decay=decay, eps=eps)
             if eps == 0 and ref["var"] == 0:
                 continue  # 0/0 in both
-            np.testing.assert_allclose(zs[t, i], z, rtol=1e-10, atol=1e-12)
-            np.testing.assert_allclose(states.mean[t, i], ref["mean"], rtol=1e-12, atol=1e-300)
-            np.testing.assert_allclose(states.var[t, i], ref["var"], rtol=1e-10, atol=1e-300)
+            # float64 rounding, relative to the size of the errors (the mean may cancel to ~0)
+            np.testing.assert_allclose(zs[t, i], z, rtol=1e-10, atol=1e-9)
+            np.testing.assert_allclose(
+                states.mean[t, i], ref["mean"], rtol=1e-12, atol=1e-13 * scale
+            )
+            np.testing.assert_allclose(
+                states.var[t, i], ref["var"], rtol=1e-10, atol=1e-13 * scale**2
+            )
 
 
 def test_matches_reference_float32():
