@@ -116,7 +116,7 @@ class GroupState(NamedTuple):
       learner: GTDState, each [M_g, n_g].
       surprise: SurpriseState, each [M_g].
       progress: ProgressState, dex [M_g, n_g], weight [M_g].
-      diverged: bool [M_g], set once a learner's state or δ stops being finite; sticky.
+      diverged: bool [M_g], set once a learner's state stops being finite; sticky.
       params: GroupParams, each [M_g].
     """
 
@@ -143,7 +143,8 @@ class HordeInfo(NamedTuple):
       mspbe: the online MSPBE estimate, NaN for a diverged learner, [M].
       prediction: the new prediction wₜ₊₁ᵀxₜ₊₁, [M].
       rho: the importance-sampling ratio used, [M].
-      diverged: bool, the learner's state stopped being finite (it is then frozen), [M].
+      skipped: bool, this step's δ, ρ or eₜᵀhₜ was not finite, so it was not learned from, [M].
+      diverged: bool, the learner's state stopped being finite (sticky; see `update`), [M].
       policy_z: for each target policy the largest Z among its non-diverged GVFs (-inf when it
         has none), [P]: the score `behavior.switch` takes.
     """
@@ -154,6 +155,7 @@ class HordeInfo(NamedTuple):
     mspbe: jax.Array
     prediction: jax.Array
     rho: jax.Array
+    skipped: jax.Array
     diverged: jax.Array
     policy_z: jax.Array
 
@@ -224,6 +226,14 @@ class Horde:
 
     The object is hashable and holds no arrays, so `jax.jit(horde.update)` compiles once per
     horde and a horde can be closed over inside `lax.scan`.
+
+    Note:
+      STYLE.md prefers module-level `init`/`update`; the horde is a class because its layout
+      (which GVFs share a feature group, the order of the outputs) is static structure worked out
+      once from the spec, while everything numeric lives in the HordeState arrays.
+
+    Example:
+      See the module docstring.
     """
 
     def __init__(self, spec: HordeSpec):
@@ -248,7 +258,15 @@ class Horde:
         return tuple(q.name for q in self.spec.questions)
 
     def init(self, dtype=jnp.float32) -> HordeState:
-        """Zero weights, traces and statistics for every GVF, with its numbers as arrays."""
+        """Zero weights, traces and statistics for every GVF, with its numbers as arrays.
+
+        Args:
+          dtype: floating dtype of the learners (float64 needs `jax_enable_x64`).
+
+        Returns:
+          HordeState: one GroupState per feature group; each group's GroupParams hold its GVFs'
+          γ, λ, signal indices and step sizes already divided by the group's active count.
+        """
         spec = self.spec
         signal = {s: i for i, s in enumerate(spec.signals)}
         policy = {p: i for i, p in enumerate(spec.policies)}
@@ -298,7 +316,11 @@ class Horde:
             for g in self.groups:
                 if g.name not in feats:
                     raise ValueError(f"{name}: no indices for feature group {g.name!r}")
-                check_shape(f"{name}[{g.name!r}]", feats[g.name], (g.num_active,), "active count")
+                where = f"{name}[{g.name!r}]"
+                check_shape(where, feats[g.name], (g.num_active,), "active count")
+                if not jnp.issubdtype(jnp.asarray(feats[g.name]).dtype, jnp.integer):
+                    raise ValueError(f"{where}: expected integer feature indices")
+                check_range(where, feats[g.name], 0, g.num_features, closed_high=False)
         num_signals = len(self.spec.signals)
         check_shape("signals", signals, (num_signals,), f"one value per signal {self.spec.signals}")
         check_shape("signals_next", signals_next, (num_signals,), "as signals")
@@ -308,6 +330,7 @@ class Horde:
                 f"π(·|xₜ) per target policy {self.spec.policies}, got {jnp.shape(pi)}"
             )
         check_scalar("action", action)
+        check_range("action", action, 0, jnp.shape(pi)[1], closed_high=False)
         check_scalar("mu", mu)
         check_range("mu", mu, 0.0, 1.0, closed_low=False)
         check_range("pi", pi, 0.0, 1.0)
@@ -340,15 +363,22 @@ class Horde:
           (new state, HordeInfo).
 
         Note:
-          Equal to `gtd.update` on the dense features to floating-point rounding (tested). The
+          Equal to `gtd.update` on the dense features to floating-point rounding: the tests hold
+          it to 1e-5 relative to the size of the weights in float32 and 1e-10 in float64. The
           scalars of the step come from gathers at the active indices (wᵀx is a sum of m
           weights) and eₜᵀhₜ = ργλ·eₜ₋₁ᵀhₜ + ρ·xₜᵀhₜ, so each vector is rewritten in one pass.
 
-          Divergence: a step whose δ, ρ or eₜᵀhₜ is not finite (a NaN or infinite cumulant, say)
-          is not applied, so the learner keeps its last finite state; a state that overflowed
-          to infinity on a step is caught on the next one. Either way the learner is flagged
-          `diverged` (sticky), reports NaN for z, rupee and mspbe, takes no further steps and no
-          longer counts in `policy_z`; `Horde.reset` clears it.
+          Bad steps and divergence are told apart:
+          - a step whose δ, ρ or eₜᵀhₜ is not finite while the learner's state is (a NaN or
+            infinite sensor reading, a μ of 0) is `skipped`: w, h, ⟨δe⟩ and the surprise
+            statistics stay as they were, the trace is cut (the chain of experience is broken
+            there), and the learner goes on learning at the next step;
+          - a learner whose state is no longer finite (an update overflowed) is flagged
+            `diverged` on its next step, for good: it reports NaN for z, rupee and mspbe, takes
+            no further steps and no longer counts in `policy_z`. `Horde.reset` clears it.
+          Concrete indices and actions are range-checked. A traced index outside [0, n) is read
+          by JAX's indexing rules (a negative one wraps, a large one is clamped) in the gathers
+          and the scatter alike, so δ and the trace still agree.
 
         References:
           Sutton, Modayil, Delp, Degris, Pilarski, White & Precup, "Horde: a scalable real-time
@@ -376,7 +406,7 @@ class Horde:
             groups.append(new)
             outputs.append(out)
         cat = [jnp.concatenate(parts)[self._inverse] for parts in zip(*outputs, strict=True)]
-        delta, z, rupee, mspbe, prediction, rho, diverged, policy = cat
+        delta, z, rupee, mspbe, prediction, rho, skipped, diverged, policy = cat
         live_z = jnp.where(diverged | jnp.isnan(z), -jnp.inf, z)
         policy_z = jax.ops.segment_max(live_z, policy, num_segments=len(spec.policies))
         info = HordeInfo(
@@ -386,15 +416,22 @@ class Horde:
             mspbe=mspbe,
             prediction=prediction,
             rho=rho,
+            skipped=skipped,
             diverged=diverged,
             policy_z=policy_z,
         )
         return HordeState(groups=tuple(groups)), info
 
     def reset(self, state: HordeState, which) -> HordeState:
-        """Zero the weights, traces and statistics of the GVFs where `which` [M] is True.
+        """Zero the weights, traces and statistics of the GVFs where `which` is True.
 
-        Clears their `diverged` flag too; the other GVFs are untouched.
+        Args:
+          state: HordeState.
+          which: bool [M], in question order; for example `info.diverged`.
+
+        Returns:
+          The state with those GVFs as `init` made them (their `diverged` flag cleared) and the
+          others untouched.
         """
         check_shape("which", which, (self.num_gvfs,), "one flag per GVF")
         which = jnp.asarray(which, bool)
@@ -424,18 +461,18 @@ def _terminated_gamma(params: GroupParams, signals):
 def _group_update(gs: GroupState, *, idx, idx_next, signals, signals_next, pi_a, mu, spec):
     """The batched GTD(λ) step of one feature group on shared active indices.
 
-    Every per-GVF scalar of the step (δ, ρ, eₜᵀhₜ, ...) is found first from gathers at the active
+    Every per-GVF scalar of the step (δ, ρ, eₜᵀhₜ, ...) is found first, from gathers at the active
     indices and one reduction over the old state; then w, h, e and ⟨δe⟩ are each rewritten once,
-    as the old vector plus scalar multiples of eₜ and of the shared features. A learner whose step
-    is not finite gets the identity coefficients instead, so it is left as it was.
+    as the old vector plus scalar multiples of eₜ and of the shared features. A learner that does
+    not learn on this step gets coefficients that leave it as it was (and cut its trace).
     """
     p = gs.params
     w, h, e = gs.learner
     n = w.shape[1]
     dtype = w.dtype
-    # the shared binary features as a [1, n] row, duplicates counted
-    x = jnp.zeros((1, n), dtype).at[0, idx].add(1)
-    x_next = jnp.zeros((1, n), dtype).at[0, idx_next].add(1)
+    # the shared binary features as a [1, n] row, duplicates counted; clamped like the gathers
+    x = jnp.zeros((1, n), dtype).at[0, idx].add(1, mode="clip")
+    x_next = jnp.zeros((1, n), dtype).at[0, idx_next].add(1, mode="clip")
 
     rho = pi_a[p.policy] / mu
     gamma = _terminated_gamma(p, signals)
@@ -447,30 +484,27 @@ def _group_update(gs: GroupState, *, idx, idx_next, signals, signals_next, pi_a,
     wx = jnp.sum(w[:, idx], axis=1)
     wx_next = jnp.sum(w[:, idx_next], axis=1)
     xh = jnp.sum(h[:, idx], axis=1)
+    e_dot_h = jnp.sum(e * h, axis=1)
     decay = rho * gamma * lam  # eₜ = decay·eₜ₋₁ + ρ·xₜ
-    eh = decay * jnp.sum(e * h, axis=1) + rho * xh  # eₜᵀhₜ, without forming eₜ first
+    eh = decay * e_dot_h + rho * xh  # eₜᵀhₜ, without forming eₜ first
     delta = cumulant + gamma_next * wx_next - wx
-    # a non-finite w, h or e makes its sum or e·h non-finite, so this also catches a state that
-    # overflowed on an earlier step
-    ok = (
-        ~gs.diverged
-        & jnp.isfinite(delta)
-        & jnp.isfinite(eh)
-        & jnp.isfinite(rho)
-        & jnp.isfinite(jnp.sum(w, axis=1))
-    )
-    diverged = ~ok
 
-    def coef(value, identity):
-        return jnp.where(ok, value, identity)[:, None]
+    # a non-finite element of w makes Σw non-finite, and one of e or h makes e·h non-finite
+    # (∞·0 is NaN), so a state that overflowed on an earlier step is caught here
+    diverged = gs.diverged | ~jnp.isfinite(jnp.sum(w, axis=1)) | ~jnp.isfinite(e_dot_h)
+    skipped = ~diverged & ~(jnp.isfinite(delta) & jnp.isfinite(rho) & jnp.isfinite(eh))
+    learn = ~(diverged | skipped)
 
-    e_new = coef(decay, 1.0) * e + coef(rho, 0.0) * x
-    w_new = w + coef(p.alpha * delta, 0.0) * e_new
-    w_new = w_new + coef(-p.alpha * gamma_next * (1 - lam) * eh, 0.0) * x_next
-    h_new = h + coef(p.beta * delta, 0.0) * e_new + coef(-p.beta * xh, 0.0) * x
+    def coef(value, otherwise=0.0):
+        return jnp.where(learn, value, otherwise)[:, None]
+
+    e_new = coef(decay, jnp.where(skipped, 0.0, 1.0)) * e + coef(rho) * x
+    w_new = w + coef(p.alpha * delta) * e_new
+    w_new = w_new + coef(-p.alpha * gamma_next * (1 - lam) * eh) * x_next
+    h_new = h + coef(p.beta * delta) * e_new + coef(-p.beta * xh) * x
     learner = gtd.GTDState(w=w_new, h=h_new, e=e_new)
 
-    delta_ok = jnp.where(ok, delta, 0.0)
+    delta_ok = jnp.where(learn, delta, 0.0)
     surp, z = surprise.update(
         gs.surprise,
         delta_ok,
@@ -478,22 +512,26 @@ def _group_update(gs: GroupState, *, idx, idx_next, signals, signals_next, pi_a,
         eps=spec.surprise_eps,
         unsigned=spec.unsigned_surprise,
     )
-    surp = jax.tree.map(lambda new, old: jnp.where(ok, new, old), surp, gs.surprise)
+    surp = jax.tree.map(lambda new, old: jnp.where(learn, new, old), surp, gs.surprise)
+    # a skipped step reports the surprise it leaves in place
+    z_kept = surp.mean / jnp.sqrt(surp.var + jnp.asarray(spec.surprise_eps, dtype))
+    z_kept = jnp.abs(z_kept) if spec.unsigned_surprise else z_kept
+    z = jnp.where(learn, z, z_kept)
 
     # progress.update for every GVF, written out so ⟨δe⟩ is rewritten in the same single pass
     beta0 = jnp.asarray(spec.progress_decay, dtype)
-    weight = jnp.where(ok, (1 - beta0) * gs.progress.weight + beta0, gs.progress.weight)
-    rate = jnp.where(ok, beta0 / weight, 0.0)
+    weight = jnp.where(learn, (1 - beta0) * gs.progress.weight + beta0, gs.progress.weight)
+    rate = jnp.where(learn, beta0 / weight, 0.0)
     dex = (1 - rate)[:, None] * gs.progress.dex + (rate * delta_ok)[:, None] * e_new
     mspbe = jnp.sum(dex * h_new, axis=1)
     prog = progress.ProgressState(dex=dex, weight=weight)
 
     nan = jnp.asarray(jnp.nan, dtype)
-    z = jnp.where(ok, z, nan)
-    rupee = jnp.where(ok, jnp.sqrt(jnp.abs(mspbe)), nan)
-    mspbe = jnp.where(ok, mspbe, nan)
+    z = jnp.where(diverged, nan, z)
+    rupee = jnp.where(diverged, nan, jnp.sqrt(jnp.abs(mspbe)))
+    mspbe = jnp.where(diverged, nan, mspbe)
     prediction = jnp.sum(w_new[:, idx_next], axis=1)
 
     new = gs._replace(learner=learner, surprise=surp, progress=prog, diverged=diverged)
-    out = (delta, z, rupee, mspbe, prediction, rho, diverged, p.policy)
+    out = (delta, z, rupee, mspbe, prediction, rho, skipped, diverged, p.policy)
     return new, out

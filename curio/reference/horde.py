@@ -1,8 +1,9 @@
 """The horde update, one GVF at a time, in plain NumPy float64: the executable specification.
 
 It takes the same HordeSpec as `curio.core.horde` (read through its attributes only), keeps one
-dict of state per question, builds each feature vector densely from its active indices, and calls
-the single-learner references in a loop.
+dict of state per question (dicts rather than NamedTuples: the reference is for reading), builds
+each feature vector densely from its active indices, and calls the single-learner references in
+a loop.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import numpy as np
 
 from curio.reference.gtd import gtd_init, gtd_update
 from curio.reference.progress import progress_init, progress_update
-from curio.reference.surprise import surprise_init, surprise_update
+from curio.reference.surprise import surprise_init, surprise_update, surprise_z
 
 
 def dense(indices, num_features: int) -> np.ndarray:
@@ -44,36 +45,46 @@ def _gamma(q, signals, spec) -> float:
 
 
 def horde_update(spec, states, *, x, x_next, signals, signals_next, pi, action, mu):
-    """One step of every GVF; returns (new states, info dict of per-GVF lists and policy_z)."""
-    info = {k: [] for k in ("delta", "z", "rupee", "mspbe", "prediction", "rho", "diverged")}
+    """One step of every GVF; returns (new states, info dict of per-GVF lists and policy_z).
+
+    A learner whose state is not finite is `diverged` (for good) and left as it is; a step whose
+    δ, ρ or eₜᵀhₜ is not finite is `skipped`: nothing is learned and the trace is cut.
+    """
+    keys = ("delta", "z", "rupee", "mspbe", "prediction", "rho", "skipped", "diverged")
+    info = {k: [] for k in keys}
     new_states = []
     for q, s in zip(spec.questions, states, strict=True):
         n, m = spec.features[q.features]
         xt = dense(x[q.features], n)
         xt1 = dense(x_next[q.features], n)
-        rho = pi[spec.policies.index(q.policy)][action] / mu
         cumulant = signals_next[spec.signals.index(q.cumulant)]
-        learner, delta = gtd_update(
-            s["gtd"],
-            x=xt,
-            x_next=xt1,
-            cumulant=cumulant,
-            gamma=_gamma(q, signals, spec),
-            gamma_next=_gamma(q, signals_next, spec),
-            rho=rho,
-            alpha=q.alpha / m,
-            beta=q.beta / m,
-            lam=q.lam,
-        )
-        # A step is applied only to a finite learner, and only if its δ, ρ and eₜᵀhₜ are finite;
-        # a state that overflowed on the previous step is caught here, one step later.
+        with np.errstate(all="ignore"):  # a bad step may hold inf or NaN; it is judged below
+            rho = float(np.float64(pi[spec.policies.index(q.policy)][action]) / np.float64(mu))
+            learner, delta = gtd_update(
+                s["gtd"],
+                x=xt,
+                x_next=xt1,
+                cumulant=cumulant,
+                gamma=_gamma(q, signals, spec),
+                gamma_next=_gamma(q, signals_next, spec),
+                rho=rho,
+                alpha=q.alpha / m,
+                beta=q.beta / m,
+                lam=q.lam,
+            )
+            eh = float(learner["e"] @ s["gtd"]["h"])
         state_finite = all(np.all(np.isfinite(v)) for v in s["gtd"].values())
-        step_finite = all(math.isfinite(v) for v in (delta, rho, learner["e"] @ s["gtd"]["h"]))
-        diverged = s["diverged"] or not (state_finite and step_finite)
+        diverged = s["diverged"] or not state_finite
+        skipped = not diverged and not all(math.isfinite(v) for v in (delta, rho, eh))
         if diverged:
-            # the learner keeps the state it had, and says it has diverged
             new = dict(s, diverged=True)
             z = rupee = mspbe = math.nan
+        elif skipped:
+            # nothing is learned; the chain of experience is broken, so the trace is cut
+            new = dict(s, gtd=dict(s["gtd"], e=np.zeros(n)))
+            z = surprise_z(s["surprise"], eps=spec.surprise_eps, unsigned=spec.unsigned_surprise)
+            mspbe = float(s["progress"]["dex"] @ s["gtd"]["h"])
+            rupee = math.sqrt(abs(mspbe))
         else:
             surp, z = surprise_update(
                 s["surprise"],
@@ -91,13 +102,17 @@ def horde_update(spec, states, *, x, x_next, signals, signals_next, pi, action, 
             )
             new = {"gtd": learner, "surprise": surp, "progress": prog, "diverged": False}
         new_states.append(new)
-        info["delta"].append(delta)
-        info["z"].append(z)
-        info["rupee"].append(rupee)
-        info["mspbe"].append(mspbe)
-        info["prediction"].append(float(new["gtd"]["w"] @ xt1))
-        info["rho"].append(rho)
-        info["diverged"].append(diverged)
+        for key, value in (
+            ("delta", delta),
+            ("z", z),
+            ("rupee", rupee),
+            ("mspbe", mspbe),
+            ("prediction", float(new["gtd"]["w"] @ xt1)),
+            ("rho", rho),
+            ("skipped", skipped),
+            ("diverged", diverged),
+        ):
+            info[key].append(value)
     policy_z = []
     for p in spec.policies:
         live = [

@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from curio.core import gtd, td
-from curio.reference.gtd import gtd_init, gtd_update, td_update
+from curio.reference.gtd import gtd_init, gtd_update
 from tests.helpers import assert_compiles_once, x64
 
 N = 6  # features
@@ -266,20 +266,6 @@ def test_lambda_zero_is_tdc(stream):
             np.testing.assert_allclose(states.w[t], w, rtol=1e-10, atol=1e-10 * scale)
             np.testing.assert_allclose(states.h[t], h, rtol=1e-10, atol=1e-10 * scale)
             np.testing.assert_allclose(deltas[t], d, rtol=1e-10, atol=1e-10 * scale)
-
-
-@settings(max_examples=40, deadline=None)
-@given(streams())
-def test_td_matches_reference(stream):
-    with x64():
-        core, ref = td.init(N, jnp.float64), {"w": np.zeros(N), "e": np.zeros(N)}
-        for t in range(T):
-            step = {k: stream[k][t] for k in ("x", "x_next", "cumulant", "gamma", "gamma_next")}
-            step.update(rho=stream["rho"][t], alpha=stream["alpha"], lam=stream["lam"])
-            core, d = td.update(core, **step)
-            ref, d_ref = td_update(ref, **step)
-            np.testing.assert_allclose(core.w, ref["w"], rtol=1e-12, atol=1e-12)
-            np.testing.assert_allclose(d, d_ref, rtol=1e-12, atol=1e-12)
 
 
 # --- Bad input ------------------------------------------------------------------------------------

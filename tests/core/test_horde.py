@@ -50,8 +50,12 @@ HORDE = horde.Horde(SPEC)
 T = 6
 
 
-def make_stream(seed: int, *, stochastic: bool = True):
-    """Random transitions: indices with repeats, bumps, stochastic targets, any action and μ."""
+def make_stream(seed: int, *, stochastic: bool = True, bad: bool = False):
+    """Random transitions: indices with repeats, bumps, stochastic targets, any action and μ.
+
+    With `bad`, one step's current reading is inf or NaN and another step's μ is 0 (a traced μ
+    of 0 passes the checks), so those steps must be skipped.
+    """
     rng = np.random.default_rng(seed)
     idx = {g: rng.integers(0, n, (T + 1, m)) for g, (n, m) in FEATURES.items()}
     sig = np.stack(
@@ -61,6 +65,10 @@ def make_stream(seed: int, *, stochastic: bool = True):
         pi = rng.dirichlet(np.ones(A), size=(T, len(POLICIES)))
     else:
         pi = np.eye(A)[rng.integers(0, A, (T, len(POLICIES)))]
+    mu = rng.uniform(0.05, 1.0, T)
+    if bad:
+        sig[rng.integers(1, T + 1), 0] = rng.choice([np.inf, -np.inf, np.nan])
+        mu[rng.integers(0, T)] = 0.0
     return dict(
         x={g: v[:-1].astype(np.int32) for g, v in idx.items()},
         x_next={g: v[1:].astype(np.int32) for g, v in idx.items()},
@@ -68,7 +76,7 @@ def make_stream(seed: int, *, stochastic: bool = True):
         signals_next=sig[1:],
         pi=pi,
         action=rng.integers(0, A, T).astype(np.int32),
-        mu=rng.uniform(0.05, 1.0, T),
+        mu=mu,
     )
 
 
@@ -107,13 +115,22 @@ def core_weights(states, t):
     return out
 
 
+def _scale(values) -> float:
+    """1 + the largest finite magnitude, for tolerances relative to the size of the numbers."""
+    values = np.abs(np.asarray(values, dtype=np.float64))
+    finite = values[np.isfinite(values)]
+    return 1.0 + (finite.max() if finite.size else 0.0)
+
+
 def assert_matches_reference(stream, dtype, rtol, atol):
     states, infos = run_core(stream, dtype)
     for t, (ref_states, ref) in enumerate(run_reference(stream)):
         for name in ("delta", "z", "rupee", "mspbe", "prediction", "rho"):
             got = np.asarray(getattr(infos, name)[t])
-            scale = 1 + np.max(np.abs(ref[name]))
-            np.testing.assert_allclose(got, ref[name], rtol=rtol, atol=atol * scale, err_msg=name)
+            np.testing.assert_allclose(
+                got, ref[name], rtol=rtol, atol=atol * _scale(ref[name]), err_msg=name
+            )
+        np.testing.assert_array_equal(infos.skipped[t], ref["skipped"])
         np.testing.assert_array_equal(infos.diverged[t], ref["diverged"])
         np.testing.assert_allclose(infos.policy_z[t], ref["policy_z"], rtol=rtol, atol=atol)
         for (w, h, e), s in zip(core_weights(states, t), ref_states, strict=True):
@@ -125,12 +142,11 @@ def assert_matches_reference(stream, dtype, rtol, atol):
 
 
 @settings(max_examples=30, deadline=None)
-@given(seed=st.integers(0, 2**32 - 1), stochastic=st.booleans())
-def test_matches_reference_float64(seed, stochastic):
+@given(seed=st.integers(0, 2**32 - 1), stochastic=st.booleans(), bad=st.booleans())
+def test_matches_reference_float64(seed, stochastic, bad):
+    stream = make_stream(seed, stochastic=stochastic, bad=bad)
     with x64():
-        assert_matches_reference(
-            make_stream(seed, stochastic=stochastic), jnp.float64, 1e-10, 1e-10
-        )
+        assert_matches_reference(stream, jnp.float64, 1e-10, 1e-10)
 
 
 @settings(max_examples=30, deadline=None)
@@ -232,46 +248,69 @@ def test_second_call_compiles_nothing():
 
 
 def test_vmap_over_independent_hordes_equals_a_loop():
-    streams = [make_stream(s) for s in range(3)]
-    step = [jax.tree.map(lambda v: v[0], s) for s in streams]
-    batched = jax.tree.map(lambda *v: jnp.stack([jnp.asarray(a) for a in v]), *step)
-    states = jax.vmap(lambda _: HORDE.init())(jnp.arange(3))
-    _, infos = jax.jit(jax.vmap(lambda s, b: HORDE.update(s, **b)))(states, batched)
-    for i in range(3):
-        _, info = HORDE.update(HORDE.init(), **step[i])
-        np.testing.assert_allclose(infos.delta[i], info.delta, rtol=1e-6)
-        np.testing.assert_allclose(infos.z[i], info.z, rtol=1e-6)
+    streams = [jax.tree.map(jnp.asarray, make_stream(s, stochastic=s != 1)) for s in range(3)]
+    batched = jax.tree.map(lambda *v: jnp.stack(v), *streams)
+    inits = jax.vmap(lambda _: HORDE.init())(jnp.arange(3))
+    states, infos = jax.jit(jax.vmap(scan_horde))(inits, batched)
+    for i, stream in enumerate(streams):
+        one_states, one_infos = scan_horde(HORDE.init(), stream)
+        for got, want in zip(
+            jax.tree.leaves((states, infos)), jax.tree.leaves((one_states, one_infos)), strict=True
+        ):
+            np.testing.assert_allclose(got[i], want, rtol=1e-6, atol=1e-6 * _scale(want))
 
 
 # --- Divergence is reported, not propagated ------------------------------------------------------
 
 
-def test_non_finite_learner_is_flagged_frozen_and_ignored():
+def test_bad_reading_is_skipped_and_learning_goes_on():
     stream = make_stream(11)
     stream["signals_next"][2, 0] = np.inf  # the current reading at step 2 is garbage
     states, infos = run_core(stream, jnp.float32)
     current = np.array([q.cumulant == "current" for q in QUESTIONS])
-    np.testing.assert_array_equal(infos.diverged[1], False)
-    np.testing.assert_array_equal(infos.diverged[2], current)
-    np.testing.assert_array_equal(infos.diverged[-1], current)  # sticky
-    assert np.all(np.isnan(np.asarray(infos.z)[2:, current]))
-    assert np.all(np.isfinite(np.asarray(infos.z)[:, ~current]))
-    # frozen at the last finite state, and every state stays finite
-    weights = core_weights(states, T - 1)
-    before = core_weights(states, 1)
+    np.testing.assert_array_equal(infos.skipped[2], current)
+    np.testing.assert_array_equal(np.delete(np.asarray(infos.skipped), 2, axis=0), False)
+    np.testing.assert_array_equal(infos.diverged, False)  # a bad reading is not divergence
+    z = np.asarray(infos.z)
+    np.testing.assert_array_equal(z[2, current], z[1, current])  # the surprise it leaves
+    assert np.all(np.isfinite(z)) and np.all(np.isfinite(np.asarray(infos.policy_z)[:, :2]))
+    after, before = core_weights(states, 2), core_weights(states, 1)
     for i in np.flatnonzero(current):
-        for got, want in zip(weights[i], before[i], strict=True):
-            np.testing.assert_array_equal(got, want)
-    assert all(np.all(np.isfinite(leaf)) for leaf in jax.tree.leaves(states.groups[0].learner))
-    # only "one" stays live on the rotate policy: policy_z is its Z
-    one = HORDE.names.index("one")
-    np.testing.assert_allclose(infos.policy_z[-1][0], infos.z[-1][one])
+        np.testing.assert_array_equal(after[i][0], before[i][0])  # w kept
+        np.testing.assert_array_equal(after[i][1], before[i][1])  # h kept
+        np.testing.assert_array_equal(after[i][2], 0.0)  # the trace is cut
+        assert not np.array_equal(core_weights(states, 3)[i][0], after[i][0])  # learning resumes
+    assert all(np.all(np.isfinite(leaf)) for leaf in jax.tree.leaves(states))
+
+
+def _diverge(state, question: int):
+    """The state with an infinite weight in one GVF, as if its last update had overflowed."""
+    groups = list(state.groups)
+    for k, g in enumerate(HORDE.groups):
+        if question in g.questions:
+            row = g.questions.index(question)
+            learner = groups[k].learner
+            w = learner.w.at[row, 0].set(np.inf)
+            groups[k] = groups[k]._replace(learner=learner._replace(w=w))
+    return state._replace(groups=tuple(groups))
+
+
+def test_diverged_learner_is_flagged_for_good_and_ignored():
+    stream = jax.tree.map(jnp.asarray, make_stream(12))
+    _, infos = scan_horde(_diverge(HORDE.init(), HORDE.names.index("rot")), stream)
+    flagged = np.array([name == "rot" for name in HORDE.names])
+    np.testing.assert_array_equal(infos.diverged, np.broadcast_to(flagged, (T, len(flagged))))
+    for name in ("z", "rupee", "mspbe"):
+        values = np.asarray(getattr(infos, name))
+        assert np.all(np.isnan(values[:, flagged])) and np.all(np.isfinite(values[:, ~flagged]))
+    # the rotate policy's surprise comes from its live GVFs only
+    live = [HORDE.names.index(n) for n in ("rot_b", "one")]
+    np.testing.assert_allclose(infos.policy_z[:, 0], np.max(np.asarray(infos.z)[:, live], axis=1))
 
 
 def test_reset_clears_flagged_learners_only():
-    stream = make_stream(12)
-    stream["signals_next"][0, 0] = np.nan
-    states, infos = run_core(stream, jnp.float32)
+    stream = jax.tree.map(jnp.asarray, make_stream(12))
+    states, infos = scan_horde(_diverge(HORDE.init(), 0), stream)
     last = jax.tree.map(lambda v: v[-1], states)
     flagged = np.asarray(infos.diverged[-1])
     assert flagged.any() and not flagged.all()
@@ -282,19 +321,24 @@ def test_reset_clears_flagged_learners_only():
         np.testing.assert_array_equal(after.learner.w[rows], 0.0)
         np.testing.assert_array_equal(after.learner.w[~rows], before.learner.w[~rows])
         np.testing.assert_array_equal(after.params.alpha, before.params.alpha)
+    _, info = HORDE.update(cleared, **jax.tree.map(lambda v: v[0], stream))
+    np.testing.assert_array_equal(info.diverged, False)
 
 
 # --- ρ from the behaviour that acted: a known answer ---------------------------------------------
 
 
-def _off_policy_value(stale_mu: bool, steps: int = 40_000):
+def _off_policy_value(mu_from: str = "acted", steps: int = 40_000):
     """Learn E_π[c] = π(forward) = 0.3 while a curious, ε-soft behaviour switches targets.
 
     The GVF's target is stochastic and never followed; γ = 0, so its value is the expected
-    cumulant under π: c = 1 after a forward action. With `stale_mu` the learner is given the μ of
-    the previous step (the bug of a pipeline that lags one step). Since E_μ[1/μ(A)] is the same
-    under either target, that ρ only reweights by π, and the estimate tends to
-    E_μ[πc]/E_μ[π] = 0.3·0.44/(0.3·0.44 + 0.7·0.04) ≈ 0.82 instead of 0.3.
+    cumulant under π: c = 1 after a forward action. `mu_from` says where the learner's μ comes
+    from: "acted", the behaviour's own report for the action it took (right); "stale", the
+    previous step's report (a pipeline that lags one step: since E_μ[1/μ(A)] is the same under
+    either target, ρ then only reweights by π, and the estimate tends to
+    E_μ[πc]/E_μ[π] = 0.3·0.44/(0.3·0.44 + 0.7·0.04) ≈ 0.82); "other", the probability of the
+    action under the ε-soft target the behaviour did not follow (ρ from a policy other than the
+    one that acted).
     """
     policies = ("forward", "stop", "mixed")
     spec = horde.HordeSpec(
@@ -328,7 +372,8 @@ def _off_policy_value(stale_mu: bool, steps: int = 40_000):
         hs, bs, last_mu = carry
         bs, out = behavior.curious_step(key, bs, low_z, pi[:2], tau=0.2, k=3, epsilon=0.2)
         moved = jnp.where(out.action == behavior.FORWARD, 1.0, 0.0)[None]
-        mu = last_mu if stale_mu else out.mu
+        not_followed = behavior.epsilon_soft(pi[1 - out.policy], 0.2)[out.action]
+        mu = {"acted": out.mu, "stale": last_mu, "other": not_followed}[mu_from]
         hs, info = h.update(
             hs, x=x, x_next=x, signals=moved, signals_next=moved, pi=pi, action=out.action, mu=mu
         )
@@ -340,9 +385,11 @@ def _off_policy_value(stale_mu: bool, steps: int = 40_000):
 
 
 def test_rho_uses_mu_of_the_behaviour_that_acted():
-    assert abs(_off_policy_value(stale_mu=False) - 0.3) < 0.03
-    # the same pipeline with μ taken one step late learns something else: the test can fail
-    assert abs(_off_policy_value(stale_mu=True) - 0.3) > 0.1
+    assert abs(_off_policy_value("acted") - 0.3) < 0.03
+    # the same pipeline fed μ one step late, or from the target it was not following, learns
+    # something else: the test can fail
+    assert abs(_off_policy_value("stale") - 0.3) > 0.1
+    assert abs(_off_policy_value("other") - 0.3) > 0.1
 
 
 # --- Bad input ------------------------------------------------------------------------------------

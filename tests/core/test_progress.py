@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from curio.core import gtd, progress
 from curio.reference.progress import progress_init, progress_update
-from tests.helpers import x64
+from tests.helpers import assert_compiles_once, x64
 
 N, T = 5, 12
 
@@ -80,3 +80,20 @@ def test_bad_input():
         progress.update(p, delta=jnp.ones(3), e=jnp.ones(3), h=jnp.ones(3))
     with pytest.raises(ValueError, match=r"decay must be in \(0.0, 1.0\]"):
         progress.update(p, delta=1.0, e=jnp.ones(3), h=jnp.ones(3), decay=0.0)
+
+
+def test_vmap_equals_loop_and_compiles_once():
+    rng = np.random.default_rng(5)
+    m = 4
+    state = progress.init(N)
+    state = jax.tree.map(lambda v: jnp.broadcast_to(v, (m, *v.shape)), state)
+    deltas = jnp.asarray(rng.normal(size=m), jnp.float32)
+    es = jnp.asarray(rng.normal(size=(m, N)), jnp.float32)
+    hs = jnp.asarray(rng.normal(size=(m, N)), jnp.float32)
+    f = jax.jit(jax.vmap(lambda p, d, e, h: progress.update(p, delta=d, e=e, h=h)))
+    got, info = f(state, deltas, es, hs)
+    for i in range(m):
+        p_i, info_i = progress.update(progress.init(N), delta=deltas[i], e=es[i], h=hs[i])
+        np.testing.assert_allclose(got.dex[i], p_i.dex, rtol=1e-6)
+        np.testing.assert_allclose(info.rupee[i], info_i.rupee, rtol=1e-5)
+    assert_compiles_once(f, ((state, deltas, es, hs), {}), ((got, -deltas, hs, es), {}))
