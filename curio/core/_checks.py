@@ -8,6 +8,8 @@ values pass unchecked, since checking them would cost a device-to-host sync ever
 
 from __future__ import annotations
 
+import operator
+
 import jax
 import numpy as np
 
@@ -46,11 +48,12 @@ def check_range(
     *,
     closed_low: bool = True,
     closed_high: bool = True,
+    finite: bool = False,
 ) -> None:
     """Raise ValueError if a concrete `value` has an element outside the interval or is NaN.
 
     The interval runs from `low` to `high` (no upper end when `high` is None); `closed_low` and
-    `closed_high` say whether each end is allowed.
+    `closed_high` say whether each end is allowed; `finite` also rules out ±inf.
     """
     array = concrete(value)
     if array is None:
@@ -59,14 +62,29 @@ def check_range(
     bad = np.isnan(array) | ((array < low) if closed_low else (array <= low))
     if high is not None:
         bad |= (array > high) if closed_high else (array >= high)
+    if finite:
+        bad |= ~np.isfinite(array)
     if np.any(bad):
         opening = "[" if closed_low else "("
         if high is None:
-            allowed = f"{'>=' if closed_low else '>'} {low}"
+            allowed = f"{'finite and ' if finite else ''}{'>=' if closed_low else '>'} {low}"
         else:
             allowed = f"in {opening}{low}, {high}{']' if closed_high else ')'}"
         first = array[bad].flat[0]
         raise ValueError(f"{name} must be {allowed}, got {first}")
+
+
+def check_size(name: str, value) -> int:
+    """`value` as a positive int (Python or NumPy integer), else ValueError naming it."""
+    if isinstance(value, bool | np.bool_):
+        raise ValueError(f"{name} must be a positive int, got {value!r}")
+    try:
+        size = operator.index(value)
+    except TypeError:
+        raise ValueError(f"{name} must be a positive int, got {value!r}") from None
+    if size < 1:
+        raise ValueError(f"{name} must be a positive int, got {size}")
+    return size
 
 
 def check_scalar(name: str, value) -> None:
@@ -90,7 +108,7 @@ def check_transition(n: tuple[int, ...], *, x, x_next, lam, **scalars) -> None:
         if name in ("gamma", "gamma_next"):
             check_range(name, value, 0.0, 1.0)
         elif name in ("rho", "alpha", "beta"):
-            check_range(name, value, 0.0)
+            check_range(name, value, 0.0, finite=True)
 
 
 def check_learner_state(state) -> tuple[int, ...]:

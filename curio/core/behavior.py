@@ -131,6 +131,13 @@ def _check_finite(name: str, value) -> None:
         raise ValueError(f"{name} must be finite, got {array[~np.isfinite(array)].flat[0]}")
 
 
+def _check_integer(name: str, value) -> None:
+    """Raise ValueError if a concrete `value` is not a whole number."""
+    array = concrete(value)
+    if array is not None and not float(array) == int(array):
+        raise ValueError(f"{name} must be a whole number of steps, got {float(array)}")
+
+
 def _as_float(value) -> jax.Array:
     """`value` as a JAX array of its own floating dtype, or float32 if it is not floating."""
     value = jnp.asarray(value)
@@ -296,6 +303,7 @@ def curious_step(
     check_range("pi", pi, 0.0, 1.0)
     check_scalar("k", k)
     check_range("k", k, 1)
+    _check_integer("k", k)
     check_scalar("state.policy", state.policy)
     check_range("state.policy", state.policy, 0, num_policies - 1)
     check_scalar("state.steps", state.steps)
@@ -320,7 +328,14 @@ def nonreactive_init() -> NonReactiveState:
 
 
 def nonreactive_step(
-    key, state: NonReactiveState, bump, *, p_rotate=0.01, mean_rotate_steps=60.0, turn_steps=40
+    key,
+    state: NonReactiveState,
+    bump,
+    *,
+    p_rotate=0.01,
+    mean_rotate_steps=60.0,
+    turn_steps=40,
+    epsilon=0.0,
 ) -> tuple[NonReactiveState, BehaviorOutput]:
     """One step of the paper's hand-coded non-reactive behaviour: forward until a bump,
     counter-clockwise rotations in free space, turning away from the wall after a bump.
@@ -351,9 +366,12 @@ def nonreactive_step(
       p_rotate: probability in [0, 1] of starting a free-space rotation on a forward step.
       mean_rotate_steps: mean length ≥ 1 of a free-space rotation, in steps.
       turn_steps: turning steps ≥ 1 after a bump, int [].
+      epsilon: ε in [0, 1]; the action is drawn from (1 − ε)·μ_rule + ε/A, so every action has
+        μ > 0 (ρ stays defined against any stochastic target). 0, the default, is the paper's.
 
     Returns:
-      (new state, BehaviorOutput(action, mu, probs, policy=-1)).
+      (new state, BehaviorOutput(action, mu, probs, policy=-1)); `probs` is the ε-soft
+      distribution the action was drawn from.
 
     Note:
       The paper describes this behaviour in one sentence and Figure 1; it gives no durations or
@@ -407,7 +425,11 @@ def nonreactive_step(
             (1 - p_rotate) * _unit(FORWARD) + p_rotate * _unit(ROTATE_CCW),  # _RULE_FORWARD
         ]
     )[rule]
+    probs = epsilon_soft(probs, epsilon)
     action, mu = _sample(key, probs)
+    # the turn-away direction: the rotation taken, or the rule's own one after an ε-step
+    rotated = (action == ROTATE_CW) | (action == ROTATE_CCW)
+    intended = jnp.where(turning, turn, jnp.where(left, ROTATE_CW, ROTATE_CCW))
 
     def pick(*cases):
         return jnp.stack([jnp.asarray(c, jnp.int32) for c in cases])[rule]
@@ -420,7 +442,7 @@ def nonreactive_step(
             jnp.where(action == FORWARD, MODE_FORWARD, MODE_FREE_ROTATE),
             jnp.where(action == ROTATE_CCW, MODE_FREE_ROTATE, MODE_FORWARD),
         ),
-        turn=pick(action, turn, turn, turn),
+        turn=pick(jnp.where(rotated, action, intended), turn, turn, turn),
         steps_left=pick(turn_steps, countdown, steps_left, steps_left),
     )
     output = BehaviorOutput(action=action, mu=mu, probs=probs, policy=jnp.asarray(-1, jnp.int32))

@@ -20,7 +20,9 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from curio.core._checks import check_learner_state, check_transition
+from curio.core._checks import check_learner_state, check_size, check_transition
+
+__all__ = ["GTDState", "init", "update"]
 
 
 class GTDState(NamedTuple):
@@ -47,8 +49,7 @@ def init(num_features: int, dtype=jnp.float32) -> GTDState:
     Returns:
       GTDState(w, h, e), each zeros of shape [n].
     """
-    if not isinstance(num_features, int) or isinstance(num_features, bool) or num_features < 1:
-        raise ValueError(f"num_features must be a positive int, got {num_features!r}")
+    num_features = check_size("num_features", num_features)
     # separate buffers, so a caller may donate the state to a jitted update
     return GTDState(*(jnp.zeros((num_features,), dtype) for _ in GTDState._fields))
 

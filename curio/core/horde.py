@@ -43,6 +43,8 @@ import numpy as np
 from curio.core import gtd, progress, surprise
 from curio.core._checks import check_range, check_scalar, check_shape
 
+__all__ = ["GroupParams", "GroupState", "Horde", "HordeInfo", "HordeSpec", "HordeState", "Question"]
+
 
 @dataclasses.dataclass(frozen=True)
 class Question:
@@ -206,13 +208,14 @@ def _validate(spec: HordeSpec) -> None:
                 _fail(f"{where}.{field} = {value!r} is not one of {list(allowed)}")
         if q.terminal is not None and q.terminal not in spec.signals:
             _fail(f"{where}.terminal = {q.terminal!r} is not None or one of {list(spec.signals)}")
-        for field, low, high in (("gamma", 0, 1), ("lam", 0, 1), ("alpha", 0, None)):
+        for field in ("gamma", "lam"):
             value = getattr(q, field)
-            if not (value >= low and (high is None or value <= high)):
-                allowed = f"[{low}, {high}]" if high is not None else f">= {low}"
-                _fail(f"{where}.{field} must be in {allowed}, got {value}")
-        if not q.beta >= 0:
-            _fail(f"{where}.beta must be >= 0, got {q.beta}")
+            if not 0 <= value <= 1:
+                _fail(f"{where}.{field} must be in [0, 1], got {value}")
+        for field in ("alpha", "beta"):
+            value = getattr(q, field)
+            if not 0 <= value < float("inf"):
+                _fail(f"{where}.{field} must be finite and >= 0, got {value}")
     if not 0 < spec.surprise_decay <= 1:
         _fail(f"surprise_decay must be in (0, 1], got {spec.surprise_decay}")
     if not 0 < spec.progress_decay <= 1:

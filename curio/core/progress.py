@@ -21,7 +21,9 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from curio.core._checks import check_range, check_scalar, check_shape
+from curio.core._checks import check_range, check_scalar, check_shape, check_size
+
+__all__ = ["ProgressInfo", "ProgressState", "init", "update"]
 
 
 class ProgressState(NamedTuple):
@@ -50,9 +52,16 @@ class ProgressInfo(NamedTuple):
 
 
 def init(num_features: int, dtype=jnp.float32) -> ProgressState:
-    """A zero average for a learner with `num_features` features."""
-    if not isinstance(num_features, int) or isinstance(num_features, bool) or num_features < 1:
-        raise ValueError(f"num_features must be a positive int, got {num_features!r}")
+    """A zero average for a learner with `num_features` features.
+
+    Args:
+      num_features: length n of the learner's feature vector, a positive int.
+      dtype: floating dtype of the state.
+
+    Returns:
+      ProgressState(dex=zeros [n], weight=0).
+    """
+    num_features = check_size("num_features", num_features)
     return ProgressState(dex=jnp.zeros((num_features,), dtype), weight=jnp.zeros((), dtype))
 
 

@@ -12,12 +12,15 @@ Example:
 
 from __future__ import annotations
 
+import operator
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 
 from curio.core._checks import check_range, check_shape
+
+__all__ = ["SurpriseState", "init", "update"]
 
 
 class SurpriseState(NamedTuple):
@@ -33,9 +36,24 @@ class SurpriseState(NamedTuple):
 
 
 def init(shape, dtype=jnp.float32) -> SurpriseState:
-    """Zero moments for TD errors of the given shape (for example (num_gvfs,) or ())."""
-    shape = (shape,) if isinstance(shape, int) else tuple(shape)
-    if any((not isinstance(d, int)) or d < 0 for d in shape):
+    """Zero moments for TD errors of the given shape.
+
+    Args:
+      shape: the shape of δ: () for one learner, (num_gvfs,) for many; an int n means (n,).
+      dtype: floating dtype of the state.
+
+    Returns:
+      SurpriseState(mean, var), zeros of that shape.
+    """
+    try:
+        shape = (
+            (operator.index(shape),)
+            if not isinstance(shape, tuple | list)
+            else tuple(operator.index(d) for d in shape)
+        )
+    except TypeError:
+        raise ValueError(f"shape must be a tuple of non-negative ints, got {shape!r}") from None
+    if any(d < 0 for d in shape):
         raise ValueError(f"shape must be a tuple of non-negative ints, got {shape!r}")
     return SurpriseState(mean=jnp.zeros(shape, dtype), var=jnp.zeros(shape, dtype))
 

@@ -204,8 +204,11 @@ class UniformTiler:
 
     Note:
       ⌊u + t/T⌋ is computed as (⌊T·u⌋ + t) div T, which is equal in exact arithmetic and avoids a
-      rounding in u + t/T; the floor of T·u is the only floating-point step.
-      A NaN value gives an unspecified index, still in range.
+      rounding in u + t/T; the floor of T·u is the only floating-point step. In float32 a value
+      within a rounding error of a tile boundary can land one tile over from the float64
+      reference (for widths that are not powers of two); that is an inherent property of
+      tiling in finite precision, not a bias. A NaN value gives an unspecified index, still in
+      range.
     """
 
     low: float

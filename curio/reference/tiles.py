@@ -1,9 +1,11 @@
 """Tile coders, the executable specification: plain Python and NumPy, float64, one input at a time.
 
 Binary features are lists of active indices (returned as int64 NumPy arrays); a repeated index
-means a feature value of 2. `curio.core.tiles` must agree with these functions exactly, index for
-index: the hashed coder uses the same 32-bit hash, written here with Python integers masked to 32
-bits.
+means a feature value of 2. `curio.core.tiles` agrees with these functions index for index given
+the same floating-point inputs: exactly in float64, and in float32 wherever the scaled input is
+not within a rounding error of a tile boundary (there float32 may land one tile over; the tests
+use power-of-two widths in float32 for that reason). The hashed coder uses the same 32-bit hash,
+written here with Python integers masked to 32 bits.
 
 References:
   Sutton & Barto, "Reinforcement Learning: An Introduction", 2nd ed., 2018, §9.5.4 (tile coding).

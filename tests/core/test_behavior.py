@@ -555,3 +555,41 @@ def test_bad_inputs_raise_value_errors_naming_the_argument():
     for name, call in cases:
         with pytest.raises(ValueError, match=rf"^{re.escape(name)}\b"):
             call()
+
+
+def test_nonreactive_epsilon_soft_covers_every_action():
+    eps = 0.1
+
+    def run(key, epsilon=None):
+        extra = {} if epsilon is None else {"epsilon": epsilon}
+
+        def step(state, inputs):
+            k, bump = inputs
+            state, out = behavior.nonreactive_step(
+                k, state, bump, p_rotate=0.05, mean_rotate_steps=5.0, turn_steps=3, **extra
+            )
+            return state, out
+
+        keys = jax.random.split(key, 3000)
+        bumps = jax.random.bernoulli(jax.random.key(7), 0.05, (3000, 2))
+        return jax.lax.scan(step, behavior.nonreactive_init(), (keys, bumps))[1]
+
+    soft = jax.jit(run)(jax.random.key(1), eps)
+    probs, mu, action = np.asarray(soft.probs), np.asarray(soft.mu), np.asarray(soft.action)
+    np.testing.assert_allclose(mu, probs[np.arange(len(action)), action])
+    assert probs.min() >= eps / behavior.NUM_ACTIONS - 1e-7
+    assert set(np.unique(action)) == set(range(behavior.NUM_ACTIONS))
+    # ε = 0 is the default, the paper's behaviour, which never reverses or stops
+    zero = jax.jit(run)(jax.random.key(1), 0.0)
+    default = jax.jit(run)(jax.random.key(1))
+    np.testing.assert_array_equal(zero.action, default.action)
+    np.testing.assert_array_equal(zero.probs, default.probs)
+    used = [behavior.FORWARD, behavior.ROTATE_CW, behavior.ROTATE_CCW]
+    assert np.all(np.isin(np.asarray(default.action), used))
+
+
+def test_k_must_be_whole():
+    with pytest.raises(ValueError, match="k must be a whole number"):
+        behavior.curious_step(
+            jax.random.key(0), behavior.curious_init(), jnp.zeros(2), jnp.eye(5)[:2], tau=0.2, k=2.5
+        )

@@ -292,9 +292,10 @@ GOOD = dict(
         ("gamma", 1.5, "gamma must be in [0.0, 1.0]"),
         ("gamma_next", -0.1, "gamma_next must be in [0.0, 1.0]"),
         ("lam", 2.0, "lam must be in [0.0, 1.0]"),
-        ("alpha", -0.1, "alpha must be >= 0.0"),
-        ("beta", -1e-3, "beta must be >= 0.0"),
-        ("rho", -1.0, "rho must be >= 0.0"),
+        ("alpha", -0.1, "alpha must be finite and >= 0.0"),
+        ("beta", -1e-3, "beta must be finite and >= 0.0"),
+        ("rho", -1.0, "rho must be finite and >= 0.0"),
+        ("rho", float("inf"), "rho must be finite and >= 0.0, got inf"),
         ("gamma", float("nan"), "gamma must be in [0.0, 1.0], got nan"),
     ],
 )
@@ -316,6 +317,7 @@ def test_bad_constants_raise_at_trace_time_under_jit():
 
 
 def test_bad_num_features():
-    for bad in (0, -3, 2.5, True):
+    for bad in (0, -3, 2.5, True, "8"):
         with pytest.raises(ValueError, match="num_features must be a positive int"):
             gtd.init(bad)
+    assert gtd.init(np.int64(4)).w.shape == (4,)  # NumPy integers are sizes too

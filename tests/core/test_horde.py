@@ -422,7 +422,7 @@ def spec_with(**changes):
         ),
         (
             dict(questions=(horde.Question("q", "one", "rotate", "a", 0.5, alpha=-1.0),)),
-            "alpha must be in >= 0",
+            "alpha must be finite and >= 0",
         ),
         (
             dict(questions=(horde.Question("q", "one", "rotate", "a", 0.5, terminal="x"),)),
