@@ -4,13 +4,13 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test bench lint format clean
+.PHONY: demo test bench pictures lint format clean
 
 $(STAMP): pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "make: $(PYTHON) not found; run 'make PYTHON=/path/to/python3.11 ...'"; exit 2; }
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	$(BIN)/python -m pip install --quiet -e '.[dev,sim]'
 	@touch $(STAMP)
 
 demo: $(STAMP)
@@ -29,6 +29,10 @@ format: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python scripts/bench_horde.py --sweep --markdown BENCHMARKS.md
+	$(BIN)/python scripts/bench_envs.py --markdown BENCHMARKS.md
+
+pictures: $(STAMP)
+	$(BIN)/python scripts/render_frames.py --out docs/images
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache .ruff_cache

@@ -1,0 +1,414 @@
+"""A pinhole raycasting webcam for the 2D worlds: walls drawn as flat-shaded, striped strips.
+
+The worlds are floor plans of zero-thickness wall segments (`WallSet`). `cast` finds where rays
+from a point first meet a wall; `render` casts one ray per image column and draws, per column,
+the ceiling, the wall strip and the floor, as a Wolfenstein-style raycaster does; `range_sensor`
+is one ray, for the Create's side-looking wall sensor.
+
+Example:
+    >>> import jax.numpy as jnp
+    >>> from curio.envs import camera
+    >>> walls = camera.WallSet(
+    ...     segments=jnp.array([[1.0, -1.0, 1.0, 1.0]]),  # a wall 1 m ahead, across the x axis
+    ...     colors=jnp.array([[0.9, 0.1, 0.1]]),
+    ...     stripe=jnp.array([0.2]),
+    ... )
+    >>> hit = camera.cast(jnp.zeros(2), jnp.array([0.0, jnp.pi]), walls)
+    >>> hit.distance.tolist(), hit.wall.tolist(), hit.u.tolist()
+    ([1.0, inf], [0, -1], [1.0, 0.0])
+    >>> image = camera.render(camera.ROOMS_CAMERA, jnp.array([0.0, 0.0, 0.0]), walls)
+    >>> image.shape, image.dtype
+    ((64, 64, 1), dtype('uint8'))
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import numbers
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = [
+    "PEN_CAMERA",
+    "ROOMS_CAMERA",
+    "Camera",
+    "Hit",
+    "WallSet",
+    "cast",
+    "range_sensor",
+    "render",
+]
+
+# Hits this close to a ray's origin are ignored, so a ray leaving a wall does not hit that wall.
+_MIN_T = 1e-9
+# Rec. 601 luma weights of R, G, B.
+_LUMA = (0.299, 0.587, 0.114)
+
+
+class WallSet(NamedTuple):
+    """A world's walls: K zero-thickness vertical segments, each with a colour and a stripe period.
+
+    Attributes:
+      segments: float32 [K, 4], rows (x0, y0, x1, y1) in metres.
+      colors: float32 [K, 3], the base RGB colour of each segment, in [0, 1].
+      stripe: float32 [K], the period in metres of each segment's vertical stripes, > 0.
+    """
+
+    segments: jax.Array
+    colors: jax.Array
+    stripe: jax.Array
+
+
+class Hit(NamedTuple):
+    """Where each ray first meets a wall.
+
+    Attributes:
+      distance: metres along the ray to the nearest segment, [R]; inf where the ray hits nothing.
+      wall: int32 [R], the index of that segment; -1 where the ray hits nothing.
+      u: metres from the segment's (x0, y0) end to the hit point, along the segment, [R]; 0 where
+        the ray hits nothing.
+    """
+
+    distance: jax.Array
+    wall: jax.Array
+    u: jax.Array
+
+
+@dataclasses.dataclass(frozen=True)
+class Camera:
+    """Static settings of the webcam: they decide the image's shape, so jit hashes them.
+
+    Attributes:
+      height, width: image size in pixels, H and W.
+      channels: 3 for RGB, 1 for grey (Rec. 601 luminance).
+      fov: horizontal field of view in radians, in (0, π); pixels are square, so the vertical
+        field of view is 2·atan((H/2)/f) with f the focal length.
+      camera_height: height of the lens above the floor, metres, in (0, wall_height).
+      wall_height: height of every wall, metres.
+      max_distance: walls farther than this are not drawn, and the floor and ceiling are shaded as
+        if no farther than this, metres.
+      floor_color, ceiling_color: RGB in [0, 1].
+      attenuation: a, per metre: something at distance d is drawn with brightness 1/(1 + a·d).
+    """
+
+    height: int = 120
+    width: int = 160
+    channels: int = 3
+    fov: float = 1.047
+    camera_height: float = 0.10
+    wall_height: float = 0.5
+    max_distance: float = 20.0
+    floor_color: tuple = (0.45, 0.38, 0.30)
+    ceiling_color: tuple = (0.80, 0.82, 0.85)
+    attenuation: float = 0.25
+
+    def __post_init__(self):
+        for name in ("height", "width"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
+                raise ValueError(f"Camera.{name} must be a positive int, got {value!r}")
+            object.__setattr__(self, name, int(value))
+        if isinstance(self.channels, bool) or self.channels not in (1, 3):
+            raise ValueError(f"Camera.channels must be 1 (grey) or 3 (RGB), got {self.channels!r}")
+        object.__setattr__(self, "channels", int(self.channels))
+        self._set_real("fov", 0.0, math.pi, "in (0, π)")
+        self._set_real("wall_height", 0.0, math.inf, "> 0 and finite")
+        self._set_real(
+            "camera_height", 0.0, self.wall_height, f"in (0, wall_height = {self.wall_height})"
+        )
+        self._set_real("max_distance", 0.0, math.inf, "> 0 and finite")
+        self._set_real("attenuation", 0.0, math.inf, ">= 0 and finite", closed_low=True)
+        for name in ("floor_color", "ceiling_color"):
+            value = getattr(self, name)
+            try:
+                rgb = tuple(value)
+            except TypeError:
+                rgb = ()
+            if len(rgb) != 3 or not all(_is_real(v) and 0.0 <= v <= 1.0 for v in rgb):
+                raise ValueError(
+                    f"Camera.{name} must be three numbers (R, G, B) in [0, 1], got {value!r}"
+                )
+            object.__setattr__(self, name, tuple(float(v) for v in rgb))
+
+    def _set_real(self, name, low, high, allowed, closed_low=False):
+        value = getattr(self, name)
+        ok = _is_real(value) and (low <= value if closed_low else low < value) and value < high
+        if not ok:
+            raise ValueError(f"Camera.{name} must be a number {allowed}, got {value!r}")
+        object.__setattr__(self, name, float(value))
+
+    @property
+    def focal_length(self) -> float:
+        """f = (W/2) / tan(fov/2), in pixels (square pixels: the same f serves both axes)."""
+        return (self.width / 2) / math.tan(self.fov / 2)
+
+
+def _is_real(value) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)
+
+
+# Seed A's webcam on top of the Create: 120×160 colour.
+PEN_CAMERA = Camera()
+# Seed B's autoencoder input: 64×64 grey.
+ROOMS_CAMERA = Camera(height=64, width=64, channels=1)
+
+
+def cast(origin, angles, walls: WallSet) -> Hit:
+    """Cast rays from one point and find the first wall each meets.
+
+    A ray o + t·d, d = (cos α, sin α), t > 0, meets the segment a + s·e, e = b − a, s ∈ [0, 1],
+    where t·d − s·e = a − o = w; with the 2D cross product p × q = pₓq_y − p_yqₓ,
+
+        t = (w × e) / (d × e),    s = (w × d) / (d × e).
+
+    A ray exactly parallel to a segment (d × e = 0) misses it, and hits at t ≤ 1e-9 are ignored.
+    Each ray keeps the segment of least t (the lowest index on a tie), and u = s·|e|.
+
+    Args:
+      origin: the rays' common start (x, y), metres, [2].
+      angles: the rays' world-frame directions, radians counter-clockwise from +x, [R].
+      walls: WallSet of K segments; only `segments` [K, 4] enters the result.
+
+    Returns:
+      Hit(distance [R], wall int32 [R], u [R]). Computed in float32 (float64 if the arguments
+      are float64 and x64 is enabled).
+
+    Note:
+      All R × K pairs are tested at once; fine for tens of walls, not for thousands.
+    """
+    _check_shape("origin", origin, (2,), "(x, y)")
+    if np.ndim(angles) != 1:
+        raise ValueError(f"angles: expected shape (R,), got {np.shape(angles)}")
+    _check_walls(walls)
+    dtype = jnp.promote_types(jnp.result_type(origin, angles, walls.segments), jnp.float32)
+    angles = jnp.asarray(angles, dtype)
+    return _cast(
+        jnp.asarray(origin, dtype),
+        jnp.cos(angles),
+        jnp.sin(angles),
+        jnp.asarray(walls.segments, dtype),
+    )
+
+
+def _cast(origin, dx, dy, segments) -> Hit:
+    """`cast` with the directions (dx, dy), each [R], given as unit vectors."""
+    (num_rays,), num_walls = dx.shape, segments.shape[0]
+    if num_walls == 0:
+        return Hit(
+            distance=jnp.full((num_rays,), jnp.inf, dx.dtype),
+            wall=jnp.full((num_rays,), -1, jnp.int32),
+            u=jnp.zeros((num_rays,), dx.dtype),
+        )
+    x0, y0, x1, y1 = (segments[None, :, i] for i in range(4))  # each [1, K]
+    ex, ey = x1 - x0, y1 - y0
+    wx, wy = x0 - origin[0], y0 - origin[1]
+    dx, dy = dx[:, None], dy[:, None]  # [R, 1]
+    denom = dx * ey - dy * ex  # d × e, [R, K]
+    parallel = denom == 0
+    safe = jnp.where(parallel, jnp.ones_like(denom), denom)
+    t = (wx * ey - wy * ex) / safe  # (w × e) / (d × e)
+    s = (wx * dy - wy * dx) / safe  # (w × d) / (d × e)
+    valid = ~parallel & (t > _MIN_T) & (s >= 0) & (s <= 1)
+    t = jnp.where(valid, t, jnp.inf)
+    distance = jnp.min(t, axis=1)
+    # the first segment at the least t: a min over indices, which XLA's CPU backend runs several
+    # times faster than an argmin (a reduction over (value, index) pairs)
+    k = jnp.arange(num_walls, dtype=jnp.int32)[None, :]
+    best = valid & (t == distance[:, None])
+    wall = jnp.min(jnp.where(best, k, num_walls), axis=1)  # K where no segment is hit
+    length = jnp.sqrt(ex * ex + ey * ey)
+    u = jnp.sum(jnp.where(k == wall[:, None], s * length, 0), axis=1)
+    hit = wall < num_walls
+    return Hit(distance=distance, wall=jnp.where(hit, wall, -1), u=u)
+
+
+def render(camera: Camera, pose, walls: WallSet) -> jax.Array:
+    """The webcam's image from a pose: one ray per column, then ceiling, wall strip and floor.
+
+    With f = (W/2) / tan(fov/2) the focal length in pixels, column c (0 at the left, which is
+    counter-clockwise of the heading θ) looks along
+
+        α_c = θ + atan((W/2 − c − 0.5) / f).
+
+    If its ray meets a wall at distance d ≤ max_distance, the perpendicular distance is
+    d⊥ = d·cos(α_c − θ) (no fish-eye), and the wall covers the rows whose centres y + 0.5 lie in
+
+        [H/2 − f·(wall_height − camera_height)/d⊥,  H/2 + f·camera_height/d⊥),
+
+    coloured base · texture(u) · b(d), with texture = 1 on the first half of each stripe period
+    (frac(u / stripe) < 0.5) and 0.75 on the second, and brightness b(d) = 1/(1 + a·d). Rows above
+    the strip show the ceiling, rows below it the floor. Row y below the horizon (y + 0.5 > H/2)
+    sees the floor at distance camera_height·f / (y + 0.5 − H/2), a row above it sees the ceiling
+    at (wall_height − camera_height)·f / (H/2 − y − 0.5), both capped at max_distance and shaded
+    by b of that distance; a row centred on the horizon (odd H) is their mean at max_distance.
+    Grey images are the Rec. 601 luminance 0.299 R + 0.587 G + 0.114 B. Each value v in [0, 1]
+    is stored as round(255·clip(v, 0, 1)).
+
+    Args:
+      camera: static settings (hashable; pass it by closure or as a static argument under jit).
+      pose: (x, y, θ), metres and radians counter-clockwise from +x, [3].
+      walls: WallSet of K segments.
+
+    Returns:
+      The image, uint8 [H, W, C].
+
+    Note:
+      A flat-shaded raycaster, not a photograph: no lens distortion, noise, exposure, shadows or
+      perspective-correct texture; the floor and ceiling are untextured gradients; walls are
+      all the same height and a ray stops at the first one it meets. Enough that pixels carry the
+      heading (stripes and colours), the distance to walls (strip height, brightness) and the
+      wall in view (colour), which is what the seeds' learners read from a webcam. Colours are
+      computed once per column and per row and chosen per pixel with a comparison, so the cost
+      per pixel is one select.
+    """
+    if not isinstance(camera, Camera):
+        raise ValueError(f"camera: expected a Camera, got {type(camera).__name__}")
+    _check_shape("pose", pose, (3,), "(x, y, θ)")
+    _check_walls(walls)
+    f32 = jnp.float32
+    pose = jnp.asarray(pose, f32)
+    h, w, f = camera.height, camera.width, camera.focal_length
+
+    # per column, static: the ray's angle from the heading
+    offset = np.arctan((w / 2 - np.arange(w) - 0.5) / f)
+    cos_off, sin_off = jnp.asarray(np.cos(offset), f32), jnp.asarray(np.sin(offset), f32)
+    cos_h, sin_h = jnp.cos(pose[2]), jnp.sin(pose[2])
+    hit = _cast(
+        pose[:2],
+        cos_h * cos_off - sin_h * sin_off,  # cos(θ + offset)
+        sin_h * cos_off + cos_h * sin_off,  # sin(θ + offset)
+        jnp.asarray(walls.segments, f32),
+    )
+    seen = hit.distance <= camera.max_distance  # [W]; false where nothing is hit
+    distance = jnp.where(seen, hit.distance, 0)
+    inverse = jnp.where(seen, 1 / jnp.where(seen, distance * cos_off, 1), 0)  # 1/d⊥, 0 if unseen
+    top = h / 2 - (f * (camera.wall_height - camera.camera_height)) * inverse
+    bottom = h / 2 + (f * camera.camera_height) * inverse
+
+    # per column: the wall's colour (a dummy wall stands in for an empty WallSet)
+    colors, stripe = jnp.asarray(walls.colors, f32), jnp.asarray(walls.stripe, f32)
+    if colors.shape[0] == 0:
+        colors, stripe = jnp.zeros((1, 3), f32), jnp.ones((1,), f32)
+    index = jnp.maximum(hit.wall, 0)
+    colors, stripe = colors[index], stripe[index]  # [W, 3], [W]
+    phase = hit.u / stripe
+    texture = jnp.where(phase - jnp.floor(phase) < 0.5, 1.0, 0.75)
+    shade = texture / (1 + camera.attenuation * distance)
+    wall_color = _to_uint8(_channels(camera, colors * shade[:, None]))  # [W, C]
+
+    # per row, static: the ceiling's or the floor's colour
+    sky = _to_uint8(_channels(camera, jnp.asarray(_background(camera), f32)))  # [H, C]
+
+    return _compose(h, w, camera.channels, top, bottom, wall_color, sky)
+
+
+def _compose(h, w, c, top, bottom, wall_color, sky):
+    """Each pixel the wall's colour if its row centre lies in [top, bottom), else the row's colour.
+
+    For RGB the three bytes of a pixel are chosen as one uint32 (a fourth byte padding them) and
+    the padding is sliced off afterwards: XLA's CPU loop over [H, W] words runs about 2.5 times
+    faster than its loop over [H, W, 3] bytes.
+    """
+    rows = jnp.asarray(np.arange(h) + 0.5, jnp.float32)[:, None]  # pixel centres, [H, 1]
+    on_wall = (rows >= top[None, :]) & (rows < bottom[None, :])  # [H, W]
+    if c == 1:
+        return jnp.where(on_wall[:, :, None], wall_color[None, :, :], sky[:, None, :])
+    wall_word = _pack(wall_color)  # [W]
+    sky_word = _pack(sky)  # [H]
+    image = jnp.where(on_wall, wall_word[None, :], sky_word[:, None])  # uint32 [H, W]
+    return jax.lax.bitcast_convert_type(image, jnp.uint8)[:, :, :c]
+
+
+def _pack(rgb):
+    """uint8 [N, 3] as uint32 [N], a zero byte after the three."""
+    padded = jnp.concatenate([rgb, jnp.zeros((rgb.shape[0], 1), jnp.uint8)], axis=1)
+    return jax.lax.bitcast_convert_type(padded, jnp.uint32)
+
+
+def _background(camera: Camera) -> np.ndarray:
+    """The ceiling and floor colour of each row, before luminance and rounding, [H, 3]."""
+    h, f = camera.height, camera.focal_length
+    below = np.arange(h) + 0.5 - h / 2  # > 0 for floor rows, < 0 for ceiling rows
+    with np.errstate(divide="ignore"):
+        floor = camera.camera_height * f / below
+        ceiling = (camera.wall_height - camera.camera_height) * f / -below
+    distance = np.minimum(np.where(below > 0, floor, ceiling), camera.max_distance)
+    distance = np.where(below == 0, camera.max_distance, distance)
+    floor_rgb, ceiling_rgb = np.array(camera.floor_color), np.array(camera.ceiling_color)
+    rgb = np.where(
+        (below > 0)[:, None],
+        floor_rgb[None, :],
+        np.where(
+            (below < 0)[:, None], ceiling_rgb[None, :], (floor_rgb + ceiling_rgb)[None, :] / 2
+        ),
+    )
+    return rgb / (1 + camera.attenuation * distance)[:, None]
+
+
+def _channels(camera: Camera, rgb):
+    """RGB [..., 3] as the camera's channels: itself, or its luminance [..., 1]."""
+    if camera.channels == 3:
+        return rgb
+    luma = jnp.asarray(_LUMA, rgb.dtype)
+    return jnp.sum(rgb * luma[None, :], axis=-1, keepdims=True)
+
+
+def _to_uint8(value):
+    return jnp.round(255 * jnp.clip(value, 0, 1)).astype(jnp.uint8)
+
+
+def range_sensor(origin, heading, offset_angle, walls: WallSet) -> jax.Array:
+    """Distance to the first wall along one ray, at angle heading + offset_angle.
+
+    Args:
+      origin: the sensor's position (x, y), metres, [2].
+      heading: the robot's heading θ, radians, [].
+      offset_angle: the sensor's direction relative to the heading (e.g. −π/2 looks right), [].
+      walls: WallSet of K segments.
+
+    Returns:
+      float32 [], metres; inf if the ray meets no wall.
+    """
+    _check_shape("heading", heading, (), "a scalar")
+    _check_shape("offset_angle", offset_angle, (), "a scalar")
+    angle = jnp.asarray(heading, jnp.float32) + jnp.asarray(offset_angle, jnp.float32)
+    return cast(origin, angle[None], walls).distance[0]
+
+
+def _check_shape(name, value, expected, what):
+    got = np.shape(value)
+    if len(got) != len(expected) or any(
+        e is not None and g != e for g, e in zip(got, expected, strict=True)
+    ):
+        dims = ["K" if e is None else str(e) for e in expected]
+        shown = "(" + ", ".join(dims) + ("," if len(dims) == 1 else "") + ")"
+        raise ValueError(f"{name}: expected shape {shown} {what}, got {got}")
+
+
+def _concrete(value):
+    """`value` as a NumPy array if it is known at trace time, else None."""
+    if isinstance(value, jax.core.Tracer):
+        return None
+    try:
+        return np.asarray(value)
+    except (jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError):
+        return None
+
+
+def _check_walls(walls) -> None:
+    """Shapes of a WallSet always; its values when they are known at trace time."""
+    if not all(hasattr(walls, name) for name in WallSet._fields):
+        raise ValueError(f"walls: expected a WallSet, got {type(walls).__name__}")
+    _check_shape("walls.segments", walls.segments, (None, 4), "rows (x0, y0, x1, y1)")
+    k = np.shape(walls.segments)[0]
+    _check_shape("walls.colors", walls.colors, (k, 3), "one RGB row per segment")
+    _check_shape("walls.stripe", walls.stripe, (k,), "one period per segment")
+    stripe, colors = _concrete(walls.stripe), _concrete(walls.colors)
+    if stripe is not None and not np.all(stripe > 0):
+        raise ValueError(f"walls.stripe must be > 0 m, got {stripe[~(stripe > 0)][0]}")
+    if colors is not None and not np.all((colors >= 0) & (colors <= 1)):
+        raise ValueError("walls.colors must be RGB in [0, 1]")
