@@ -7,6 +7,7 @@ is worlds × steps / seconds, the median of `--repeats` calls after a warm-up ca
 
 Usage:
   python scripts/bench_envs.py [--worlds 1,64,1024] [--steps 100] [--markdown BENCHMARKS.md]
+  python scripts/bench_envs.py --tiny-camera     # the same worlds with 2×2 frames
 """
 
 from __future__ import annotations
@@ -60,6 +61,11 @@ def main(argv=None) -> int:
     parser.add_argument("--steps", type=int, default=100, help="steps per timed call")
     parser.add_argument("--repeats", type=int, default=5, help="timed calls (median)")
     parser.add_argument("--markdown", metavar="FILE", help="append the table to FILE")
+    parser.add_argument(
+        "--tiny-camera",
+        action="store_true",
+        help="render 2×2 frames instead, to see what the rest of a step costs",
+    )
     args = parser.parse_args(argv)
     try:
         counts = [int(w) for w in args.worlds.split(",") if w]
@@ -71,7 +77,11 @@ def main(argv=None) -> int:
     command = "python " + " ".join([os.path.relpath(sys.argv[0]), *sys.argv[1:]])
     print(f"machine: {machine()}")
     print(f"command: {command}")
-    worlds = {"pen (120×160×3)": envs.Pen(), "rooms (64×64×1)": envs.Rooms()}
+    if args.tiny_camera:
+        tiny = envs.Camera(height=2, width=2, channels=1)
+        worlds = {"pen (2×2×1)": envs.Pen(camera=tiny), "rooms (2×2×1)": envs.Rooms(camera=tiny)}
+    else:
+        worlds = {"pen (120×160×3)": envs.Pen(), "rooms (64×64×1)": envs.Rooms()}
     rows = []
     for name, env in worlds.items():
         cells = []
