@@ -293,3 +293,15 @@ def test_room_bookkeeping_along_a_route_through_all_six_rooms():
     assert int(room[-1]) == -1  # back in the corridor at the end
     counts = np.asarray(entered).sum(axis=1)
     assert np.all(np.diff(counts) >= 0) and counts[-1] == 6
+
+
+def test_create2_body_turns_faster_on_its_shorter_wheel_base():
+    spin = jnp.tile(jnp.array([-0.2, 0.2]), (10, 1))
+    turned = {}
+    for body in (envs.CREATE, envs.CREATE2):
+        env = envs.Pen(camera=SMALL, body=body)
+        s = facing_wall_state(env, x=1.2, y=0.9, theta=0.0)
+        states = jax.jit(lambda s, env=env: drive(env, s, spin))(s)
+        turned[body.name] = float(jnp.sum(states.obs["angle"]))
+    np.testing.assert_allclose(turned["create"], 10 * 0.4 / 0.258 * 0.03, rtol=1e-5)
+    np.testing.assert_allclose(turned["create2"], 10 * 0.4 / 0.235 * 0.03, rtol=1e-5)
