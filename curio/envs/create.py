@@ -234,7 +234,9 @@ class BatteryParams:
       drive_payload: relative rise of the drive term per kg of payload, 1/kg.
       rotate_payload: relative rise of the rotate term per kg of payload, 1/kg.
       stall: extra draw per m/s commanded while the wheels push against a wall, mA/(m/s).
-      noise_sd: standard deviation of the reading noise, mA.
+      noise_sd: standard deviation of the current reading's noise, mA.
+      voltage_noise_sd: standard deviation of the voltage reading's noise, mV (the worlds add it).
+      initial_charge: the charge a world resets to, as a fraction of capacity_mah.
       empty_mv: open-circuit voltage at 0 % charge, mV.
       full_mv: open-circuit voltage at 100 % charge, mV.
       resistance_ohm: internal resistance of the pack, Ω (mA · Ω = mV).
@@ -263,6 +265,8 @@ class BatteryParams:
     rotate_payload: float = 0.35
     stall: float = 1000.0
     noise_sd: float = 20.0
+    voltage_noise_sd: float = 5.0
+    initial_charge: float = 0.9
     empty_mv: float = 13000.0
     full_mv: float = 16900.0
     resistance_ohm: float = 0.15
@@ -284,8 +288,8 @@ def battery_current(params: BatteryParams, *, v_left, v_right, payload, blocked,
 
     with m the payload, β the fraction of the step the wheels pushed against a wall, and ε a
     standard normal draw. With the defaults, the seed's 5 lb (2.3 kg) load raises the rotate
-    term by 57.5 %, so a pure rotation's total current by 43 % at 0.5 m/s a wheel (40 % at
-    0.4 m/s, 31 % at 0.2 m/s: idle does not grow), and a straight drive's by at most 3.1 %.
+    term by 80.5 %, so a pure rotation's total current by 60 % at 0.5 m/s a wheel (44 % at
+    0.2 m/s: idle does not grow), and a straight drive's by at most 3.1 %.
 
     Args:
       params: BatteryParams (fields [] or matching the other arguments).

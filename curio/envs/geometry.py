@@ -7,7 +7,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-__all__ = ["Contact", "nearest_wall", "wall_distance", "wrap_angle"]
+__all__ = ["Contact", "closest_points", "nearest_wall", "wall_distance", "wrap_angle"]
 
 
 class Contact(NamedTuple):
@@ -24,7 +24,12 @@ class Contact(NamedTuple):
     wall: jax.Array
 
 
-def _closest_points(point, segments):
+def closest_points(point, segments) -> tuple[jax.Array, jax.Array]:
+    """The nearest point of each segment [K, 4] to `point` [2], and its squared distance.
+
+    Returns:
+      (points [K, 2], squared distances [K]).
+    """
     a, b = segments[:, :2], segments[:, 2:]
     ab = b - a
     length2 = jnp.maximum(jnp.sum(ab * ab, axis=1), 1e-12)
@@ -39,7 +44,7 @@ def wall_distance(point, segments) -> jax.Array:
     The same distance as `nearest_wall(...).distance` without finding which wall it is (a
     minimum is much cheaper than an argmin on the CPU), for the many clearance tests of a step.
     """
-    return jnp.sqrt(jnp.min(_closest_points(point, segments)[1]))
+    return jnp.sqrt(jnp.min(closest_points(point, segments)[1]))
 
 
 def nearest_wall(point, segments) -> Contact:
@@ -55,7 +60,7 @@ def nearest_wall(point, segments) -> Contact:
     Returns:
       Contact(distance [], point [2], wall int32 []).
     """
-    closest, d2 = _closest_points(point, segments)
+    closest, d2 = closest_points(point, segments)
     wall = jnp.argmin(d2).astype(jnp.int32)
     return Contact(distance=jnp.sqrt(d2[wall]), point=closest[wall], wall=wall)
 

@@ -19,15 +19,19 @@ from flax import struct
 
 from curio.envs import camera as cam
 from curio.envs import create
-from curio.envs.geometry import nearest_wall, wall_distance, wrap_angle
+from curio.envs.geometry import closest_points, nearest_wall, wall_distance, wrap_angle
 
 __all__ = ["CreateState", "CreateWorld", "Layout"]
 
 # bisection steps that find how far along its arc the body can move before touching a wall
 _BISECTIONS = 10
 # the front bumper's two switches: the left one closes for contacts from 15° right of the heading
-# round to 90° left, the right one mirrored, so a head-on contact closes both
+# round to 80° left, the right one mirrored, so a head-on contact closes both and a wall the body
+# only brushes along its side (at 90°) closes neither
 _BUMPER_OVERLAP = np.deg2rad(15.0)
+_BUMPER_SIDE = np.deg2rad(80.0)
+# walls within this distance of the body where it stopped count as touching it (the bumper's give)
+_CONTACT_TOLERANCE = 1e-3
 # the Create's wall sensor looks right from the front of the body and sees a wall within ~4 cm
 _WALL_SENSOR_ANGLE = -np.pi / 2
 _WALL_SENSOR_RANGE = 0.04
@@ -65,7 +69,6 @@ class CreateState:
       key: the world's raw PRNG key (uint32 [2]), from which sensor noise is drawn.
       room: index of the room the robot's centre is in, −1 outside every room, int32 [].
       rooms_entered: which rooms it has entered so far, bool [R].
-      steps: steps since the reset, int32 [].
     """
 
     pose: jax.Array
@@ -75,7 +78,6 @@ class CreateState:
     key: jax.Array
     room: jax.Array
     rooms_entered: jax.Array
-    steps: jax.Array
 
 
 class CreateWorld(Env):
@@ -85,7 +87,7 @@ class CreateWorld(Env):
     produces from real bytes): `image` uint8 [H, W, C]; `bump` bool [left, right] (packet 7);
     `wall` bool (8); `distance` m and `angle` rad since the last step (19, 20, in SI units);
     `current` mA, negative while discharging (23); `voltage` mV (22); `charge` mAh (25);
-    `velocity` the requested [left, right] m/s (41, 42). The world has no reward (0) and never
+    `velocity` the requested [left, right] m/s (42, 41). The world has no reward (0) and never
     ends an episode by itself (done = 0): wrap it in brax's `EpisodeWrapper` for episodes.
 
     Args:
@@ -107,8 +109,14 @@ class CreateWorld(Env):
         dt: float = 0.03,
         fixed_start: bool = False,
     ):
-        if not 0 < dt <= 1:
-            raise ValueError(f"dt must be in (0, 1] seconds, got {dt}")
+        # the walls have no thickness: a step must be short next to the body, or it could jump
+        # a wall between two clearance tests
+        longest = body.radius / (4 * body.max_speed)
+        if not 0 < dt <= longest:
+            raise ValueError(
+                f"dt must be in (0, {longest:.3f}] s for the {body.name} (a step of at most a "
+                f"quarter of its radius at full speed), got {dt}"
+            )
         self.layout = layout
         self.camera = camera
         self.body = body
@@ -153,11 +161,12 @@ class CreateWorld(Env):
             pose=pose,
             wheel_velocity=jnp.zeros(2, jnp.float32),
             payload=jnp.zeros((), jnp.float32),
-            charge=jnp.asarray(0.9 * self.battery.capacity_mah, jnp.float32),
+            charge=jnp.asarray(
+                self.battery.initial_charge * self.battery.capacity_mah, jnp.float32
+            ),
             key=key,
             room=jnp.int32(-1),
             rooms_entered=jnp.zeros((num_rooms,), bool),
-            steps=jnp.int32(0),
         )
         ps = self._enter_rooms(ps)
         ps, obs = self._sense(
@@ -171,13 +180,11 @@ class CreateWorld(Env):
         ps: CreateState = state.pipeline_state
         command = create.clip_command(jnp.asarray(action, jnp.float32), self.body)
         v_left, v_right = command[0], command[1]
-        moved = self._free_fraction(ps.pose, v_left, v_right)
-        pose = create.integrate(
-            ps.pose, v_left, v_right, wheel_base=self.body.wheel_base, dt=moved * self.dt
-        )
+        moved, stopped = self._free_fraction(ps.pose, v_left, v_right)
+        pose = self._at(ps.pose, v_left, v_right, moved)
         blocked = 1.0 - moved
-        bump = self._bump(pose, blocked)
-        ps = ps.replace(pose=pose, wheel_velocity=command, steps=ps.steps + 1)
+        bump = self._bump(self._at(ps.pose, v_left, v_right, stopped), blocked)
+        ps = ps.replace(pose=pose, wheel_velocity=command)
         ps = self._enter_rooms(ps)
         ps, obs = self._sense(ps, moved=moved, blocked=blocked, bump=bump)
         return state.replace(pipeline_state=ps, obs=obs)
@@ -185,9 +192,19 @@ class CreateWorld(Env):
     # --- curio's additions ----------------------------------------------------------------------
 
     def with_payload(self, state: State, kg) -> State:
-        """The same state with a payload of `kg` kilograms on board (seed A's 5 lb is 2.3 kg)."""
+        """The same state with a payload of `kg` kilograms on board (seed A's 5 lb is 2.3 kg).
+
+        Works on a single world or a batch (`kg` a scalar or one value per world). Under brax's
+        `AutoResetWrapper` the payload also goes into the state a reset returns to, so it stays
+        on board across episodes. (That wrapper also replays each world's first pose and noise
+        key at every reset: brax's design.)
+        """
         ps = state.pipeline_state
-        return state.replace(pipeline_state=ps.replace(payload=jnp.asarray(kg, jnp.float32)))
+        payload = jnp.broadcast_to(jnp.asarray(kg, jnp.float32), ps.payload.shape)
+        info = dict(state.info)
+        if "first_pipeline_state" in info:
+            info["first_pipeline_state"] = info["first_pipeline_state"].replace(payload=payload)
+        return state.replace(pipeline_state=ps.replace(payload=payload), info=info)
 
     # --- internals ------------------------------------------------------------------------------
 
@@ -196,8 +213,9 @@ class CreateWorld(Env):
         k_xy, k_theta = jax.random.split(key)
         lo = jnp.array([x0, y0], jnp.float32)
         hi = jnp.array([x1, y1], jnp.float32)
-        # draw a few candidates and keep the first clear of every wall (the boxes are chosen so
-        # that nearly all are)
+        # draw a few candidates and keep the first clear of every wall; the start boxes keep the
+        # body clear of the outer walls, so only a layout with walls inside its box (none of
+        # curio's) could leave all eight blocked, and then the first is used
         xy = jax.random.uniform(k_xy, (8, 2), minval=lo, maxval=hi)
         margin = self.body.radius + 0.02
         clear = jax.vmap(lambda p: nearest_wall(p, self._walls.segments).distance)(xy) > margin
@@ -208,19 +226,21 @@ class CreateWorld(Env):
     def _clearance(self, pose) -> jax.Array:
         return wall_distance(pose[:2], self._walls.segments) - self.body.radius
 
-    def _free_fraction(self, pose, v_left, v_right) -> jax.Array:
-        """The largest fraction s of the step for which the body stays clear of every wall.
+    def _at(self, pose, v_left, v_right, fraction):
+        return create.integrate(
+            pose, v_left, v_right, wheel_base=self.body.wheel_base, dt=fraction * self.dt
+        )
 
-        If the whole step is clear, 1; otherwise a bisection along the arc, which keeps the
-        body clear at every trial it accepts, so it stops short of the first contact by less
-        than 2⁻¹⁰ of the step (15 µm at full speed).
+    def _free_fraction(self, pose, v_left, v_right) -> tuple[jax.Array, jax.Array]:
+        """How far along the step the body can move clear of every wall, and where it is stopped.
+
+        If the whole step is clear, (1, 1); otherwise a bisection along the arc that keeps the
+        body clear at every trial it accepts: (lo, hi) with the body clear at lo and touching a
+        wall at hi, less than 2⁻¹⁰ of the step (15 µm at full speed) apart.
         """
 
         def ok(s):
-            at = create.integrate(
-                pose, v_left, v_right, wheel_base=self.body.wheel_base, dt=s * self.dt
-            )
-            return self._clearance(at) >= 0
+            return self._clearance(self._at(pose, v_left, v_right, s)) >= 0
 
         def bisect(_, bounds):
             lo, hi = bounds
@@ -228,18 +248,27 @@ class CreateWorld(Env):
             clear = ok(mid)
             return jnp.where(clear, mid, lo), jnp.where(clear, hi, mid)
 
-        lo, _ = jax.lax.fori_loop(0, _BISECTIONS, bisect, (jnp.float32(0.0), jnp.float32(1.0)))
-        return jnp.where(ok(jnp.float32(1.0)), jnp.float32(1.0), lo)
+        lo, hi = jax.lax.fori_loop(0, _BISECTIONS, bisect, (jnp.float32(0.0), jnp.float32(1.0)))
+        free = ok(jnp.float32(1.0))
+        one = jnp.float32(1.0)
+        return jnp.where(free, one, lo), jnp.where(free, one, hi)
 
-    def _bump(self, pose, blocked) -> jax.Array:
-        """[left, right] bumper switches: pressed when the body was stopped by a wall in front."""
-        contact = nearest_wall(pose[:2], self._walls.segments)
-        direction = jnp.arctan2(contact.point[1] - pose[1], contact.point[0] - pose[0])
-        phi = wrap_angle(direction - pose[2])  # contact bearing, counter-clockwise positive
-        pushed = (blocked > 0) & (contact.distance <= self.body.radius + 1e-3)
-        left = pushed & (phi >= -_BUMPER_OVERLAP) & (phi <= np.pi / 2)
-        right = pushed & (phi <= _BUMPER_OVERLAP) & (phi >= -np.pi / 2)
-        return jnp.stack([left, right])
+    def _bump(self, pose_blocked, blocked) -> jax.Array:
+        """[left, right] bumper switches, from the walls the body would have entered.
+
+        `pose_blocked` is the first pose along the arc at which the body touched a wall; every
+        wall it overlaps there presses the switch whose arc holds that wall's contact bearing
+        (the front bumper: left from 15° right of the heading round to 80° left, right mirrored).
+        Walls within 1 mm count too, so a head-on push into a corner closes both switches. A
+        wall behind the body stops it without a bump.
+        """
+        points, d2 = closest_points(pose_blocked[:2], self._walls.segments)
+        touching = (blocked > 0) & (d2 < (self.body.radius + _CONTACT_TOLERANCE) ** 2)
+        direction = jnp.arctan2(points[:, 1] - pose_blocked[1], points[:, 0] - pose_blocked[0])
+        phi = wrap_angle(direction - pose_blocked[2])  # bearing, counter-clockwise positive
+        left = touching & (phi >= -_BUMPER_OVERLAP) & (phi <= _BUMPER_SIDE)
+        right = touching & (phi <= _BUMPER_OVERLAP) & (phi >= -_BUMPER_SIDE)
+        return jnp.stack([jnp.any(left), jnp.any(right)])
 
     def _enter_rooms(self, ps: CreateState) -> CreateState:
         if self._rooms.shape[0] == 0:
@@ -264,7 +293,7 @@ class CreateWorld(Env):
         )
         charge = create.battery_charge(self.battery, charge=ps.charge, current=current, dt=self.dt)
         voltage = create.battery_voltage(self.battery, charge=charge, current=current)
-        voltage = voltage + 5.0 * noise[1]  # 5 mV sd of reading noise
+        voltage = voltage + self.battery.voltage_noise_sd * noise[1]
         distance, angle = create.wheel_distance_angle(
             v_left, v_right, wheel_base=self.body.wheel_base, dt=moved * self.dt
         )

@@ -305,3 +305,67 @@ def test_create2_body_turns_faster_on_its_shorter_wheel_base():
         turned[body.name] = float(jnp.sum(states.obs["angle"]))
     np.testing.assert_allclose(turned["create"], 10 * 0.4 / 0.258 * 0.03, rtol=1e-5)
     np.testing.assert_allclose(turned["create2"], 10 * 0.4 / 0.235 * 0.03, rtol=1e-5)
+
+
+# --- Bumps from the wall that stopped the robot, batches, limits ----------------------------------
+
+
+def test_bump_comes_from_the_wall_that_stopped_the_robot():
+    width = PEN.layout.size[0]
+    r = PEN.body.radius
+    # touching the south wall while reversing into the west wall: stopped, no bump
+    s = facing_wall_state(PEN, x=r + 0.05, y=r, theta=0.0)
+    states = _drive_pen(s, jnp.tile(jnp.array([-0.3, -0.3]), (20, 1)))
+    assert not np.asarray(states.obs["bump"]).any()
+    # touching the south wall while driving head-on into the east wall: both switches
+    s = facing_wall_state(PEN, x=width - r - 0.05, y=r, theta=0.0)
+    bump = np.asarray(_drive_pen(s, jnp.tile(jnp.array([0.3, 0.3]), (20, 1))).obs["bump"][-1])
+    np.testing.assert_array_equal(bump, [True, True])
+    # head-on into the north-east corner at 45°: both switches
+    depth = PEN.layout.size[1]
+    s = facing_wall_state(PEN, x=width - 0.6, y=depth - 0.6, theta=np.pi / 4)
+    bump = np.asarray(_drive_pen(s, jnp.tile(jnp.array([0.3, 0.3]), (120, 1))).obs["bump"][-1])
+    np.testing.assert_array_equal(bump, [True, True])
+
+
+@settings(max_examples=10, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1))
+def test_no_wall_penetration_in_the_rooms_and_with_a_create2(seed):
+    key = jax.random.PRNGKey(seed)
+    commands = jax.random.uniform(key, (400, 2), minval=-0.2, maxval=0.5)
+    for env in (ROOMS, envs.Pen(camera=SMALL, body=envs.CREATE2)):
+        states = jax.jit(lambda s, env=env: drive(env, s, commands))(env.reset(key))
+        poses = states.pipeline_state.pose
+        clearance = jax.vmap(lambda p, env=env: nearest_wall(p[:2], env._walls.segments).distance)(
+            poses
+        )
+        assert float(jnp.min(clearance)) >= env.body.radius - 1e-4
+
+
+def test_payload_on_a_wrapped_batch_survives_auto_reset():
+    env = training.AutoResetWrapper(
+        training.VmapWrapper(training.EpisodeWrapper(PEN, episode_length=3, action_repeat=1))
+    )
+    state = jax.jit(env.reset)(jax.random.split(KEY, 2))
+    state = PEN.with_payload(state, 2.3)
+    step = jax.jit(env.step)
+    for _ in range(4):  # past an episode end and its reset
+        state = step(state, jnp.zeros((2, 2)))
+    np.testing.assert_allclose(state.pipeline_state.payload, [2.3, 2.3])
+    np.testing.assert_array_equal(
+        PEN.with_payload(state, jnp.array([0.0, 1.0])).pipeline_state.payload, [0.0, 1.0]
+    )
+
+
+def test_noise_comes_from_the_worlds_key():
+    s = facing_wall_state(PEN, x=1.2, y=0.9, theta=0.0)
+    other = s.replace(pipeline_state=s.pipeline_state.replace(key=jax.random.PRNGKey(99)))
+    a = _drive_pen(s, jnp.zeros((5, 2))).obs["current"]
+    b = _drive_pen(other, jnp.zeros((5, 2))).obs["current"]
+    assert not np.allclose(a, b)
+    np.testing.assert_allclose(np.mean(a), -PEN.battery.idle, atol=4 * PEN.battery.noise_sd)
+
+
+def test_too_long_a_step_is_refused():
+    with pytest.raises(ValueError, match=r"dt must be in \(0, 0.085\] s for the create"):
+        envs.Pen(camera=SMALL, dt=0.5)
