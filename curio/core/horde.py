@@ -86,6 +86,10 @@ class HordeSpec:
       surprise_decay: κ of `surprise.update` (0.01 in the paper).
       surprise_eps: ε of `surprise.update`.
       unsigned_surprise: report |Z| (White's UDE) instead of Z.
+      surprise_on_policy: update a GVF's surprise statistics only on steps with ρ > 0, the
+        steps on which its target policy could have acted; on the others its Z stays as it was.
+        Off-policy, a TD error after an action the target never takes (ρ = 0) says nothing
+        about the prediction it is learning, yet it moves δ̄ and var[δ].
       progress_decay: β₀ of `progress.update` (RUPEE's averaging rate).
     """
 
@@ -97,6 +101,7 @@ class HordeSpec:
     surprise_eps: float = 1e-8
     unsigned_surprise: bool = False
     progress_decay: float = 0.001
+    surprise_on_policy: bool = False
 
 
 class GroupParams(NamedTuple):
@@ -515,11 +520,13 @@ def _group_update(gs: GroupState, *, idx, idx_next, signals, signals_next, pi_a,
         eps=spec.surprise_eps,
         unsigned=spec.unsigned_surprise,
     )
-    surp = jax.tree.map(lambda new, old: jnp.where(learn, new, old), surp, gs.surprise)
-    # a skipped step reports the surprise it leaves in place
+    # on-policy surprise: only steps whose action the GVF's target policy could take (ρ > 0)
+    counted = learn & (rho > 0) if spec.surprise_on_policy else learn
+    surp = jax.tree.map(lambda new, old: jnp.where(counted, new, old), surp, gs.surprise)
+    # a step not counted reports the surprise it leaves in place
     z_kept = surp.mean / jnp.sqrt(surp.var + jnp.asarray(spec.surprise_eps, dtype))
     z_kept = jnp.abs(z_kept) if spec.unsigned_surprise else z_kept
-    z = jnp.where(learn, z, z_kept)
+    z = jnp.where(counted, z, z_kept)
 
     # progress.update for every GVF, written out so ⟨δe⟩ is rewritten in the same single pass
     beta0 = jnp.asarray(spec.progress_decay, dtype)

@@ -86,13 +86,17 @@ def horde_update(spec, states, *, x, x_next, signals, signals_next, pi, action, 
             mspbe = float(s["progress"]["dex"] @ s["gtd"]["h"])
             rupee = math.sqrt(abs(mspbe))
         else:
-            surp, z = surprise_update(
-                s["surprise"],
-                delta,
-                decay=spec.surprise_decay,
-                eps=spec.surprise_eps,
-                unsigned=spec.unsigned_surprise,
-            )
+            if getattr(spec, "surprise_on_policy", False) and rho == 0:
+                surp = s["surprise"]  # a step the target policy could not take is not counted
+                z = surprise_z(surp, eps=spec.surprise_eps, unsigned=spec.unsigned_surprise)
+            else:
+                surp, z = surprise_update(
+                    s["surprise"],
+                    delta,
+                    decay=spec.surprise_decay,
+                    eps=spec.surprise_eps,
+                    unsigned=spec.unsigned_surprise,
+                )
             prog, rupee, mspbe = progress_update(
                 s["progress"],
                 delta=delta,

@@ -496,3 +496,35 @@ def test_overflow_is_caught_on_the_next_step():
     first = HORDE.groups[0].questions[0]
     assert bool(info.diverged[first]) and int(np.sum(info.diverged)) == 1
     assert np.isnan(info.z[first]) and np.isfinite(info.policy_z[0])
+
+
+def test_on_policy_surprise_counts_only_steps_the_target_could_take():
+    import dataclasses
+
+    spec = dataclasses.replace(SPEC, surprise_on_policy=True, unsigned_surprise=True)
+    h = horde.Horde(spec)
+    stream = make_stream(21, stochastic=False)  # deterministic targets: ρ is often 0 ...
+    for t in range(0, T, 2):  # ... and on every other step the action is one target's choice
+        stream["action"][t] = np.argmax(stream["pi"][t][(t // 2) % 2])
+    jstream = jax.tree.map(
+        lambda v: jnp.asarray(v, jnp.int32 if v.dtype.kind == "i" else jnp.float32), stream
+    )
+
+    def step(s, inputs):
+        s, info = h.update(s, **inputs)
+        return s, info
+
+    _, infos = jax.jit(lambda s, xs: jax.lax.scan(step, s, xs))(h.init(), jstream)
+    states, ref_z = horde_init(spec), []
+    for t in range(T):
+        inputs = jax.tree.map(lambda v, t=t: v[t], stream)
+        inputs["action"] = int(inputs["action"])
+        states, info = horde_update(spec, states, **inputs)
+        ref_z.append(info["z"])
+    np.testing.assert_allclose(infos.z, np.array(ref_z), rtol=2e-4, atol=1e-5)
+    rho, z = np.asarray(infos.rho), np.asarray(infos.z)
+    assert (rho == 0).any() and (rho > 0).any()
+    for t in range(1, T):
+        still = rho[t] == 0
+        np.testing.assert_allclose(z[t, still], z[t - 1, still], rtol=1e-6)  # not counted
+    assert np.all(z >= 0)  # unsigned
