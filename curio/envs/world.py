@@ -258,16 +258,22 @@ class CreateWorld(Env):
 
         `pose_blocked` is the first pose along the arc at which the body touched a wall; every
         wall it overlaps there presses the switch whose arc holds that wall's contact bearing
-        (the front bumper: left from 15° right of the heading round to 80° left, right mirrored).
-        Walls within 1 mm count too, so a head-on push into a corner closes both switches. A
-        wall behind the body stops it without a bump.
+        (the front bumper: left from 15° right of the heading round to 90° left, right mirrored).
+        Walls within 1 mm count too if they lie within 80° of the heading, so a head-on push
+        into a corner closes both switches while a wall the body only brushes along its side
+        closes neither. A wall behind the body stops it without a bump.
         """
         points, d2 = closest_points(pose_blocked[:2], self._walls.segments)
-        touching = (blocked > 0) & (d2 < (self.body.radius + _CONTACT_TOLERANCE) ** 2)
+        r = self.body.radius
+        entered = (blocked > 0) & (d2 < r**2)  # the walls that stopped the body
+        near = (blocked > 0) & (d2 < (r + _CONTACT_TOLERANCE) ** 2)  # and those it just touches
         direction = jnp.arctan2(points[:, 1] - pose_blocked[1], points[:, 0] - pose_blocked[0])
         phi = wrap_angle(direction - pose_blocked[2])  # bearing, counter-clockwise positive
-        left = touching & (phi >= -_BUMPER_OVERLAP) & (phi <= _BUMPER_SIDE)
-        right = touching & (phi <= _BUMPER_OVERLAP) & (phi >= -_BUMPER_SIDE)
+        # a wall the body ran into presses the bumper anywhere on its front half; one it only
+        # touches must lie within 80° of the heading (not one it brushes along its side)
+        side = jnp.where(entered, np.pi / 2, _BUMPER_SIDE)
+        left = near & (phi >= -_BUMPER_OVERLAP) & (phi <= side)
+        right = near & (phi <= _BUMPER_OVERLAP) & (phi >= -side)
         return jnp.stack([jnp.any(left), jnp.any(right)])
 
     def _enter_rooms(self, ps: CreateState) -> CreateState:
