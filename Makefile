@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test bench pictures lint format clean
+.PHONY: demo known-answers test bench pictures lint format clean
 
 $(STAMP): pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "make: $(PYTHON) not found; run 'make PYTHON=/path/to/python3.11 ...'"; exit 2; }
@@ -14,7 +14,10 @@ $(STAMP): pyproject.toml
 	@touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/curio demo --out runs/demo
+	$(BIN)/curio surprise --config configs/surprise_pen.toml --seeds 4 --out runs/surprise
+
+known-answers: $(STAMP)
+	$(BIN)/curio known-answers --out runs/known_answers
 
 test: $(STAMP) lint
 	$(BIN)/python -m pytest -q

@@ -13,6 +13,47 @@ def _demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _surprise(args: argparse.Namespace) -> int:
+    from curio.experiments import surprise
+
+    try:
+        config = surprise.load_config(args.config)
+    except ValueError as err:
+        print(f"curio surprise: {err}", file=sys.stderr)
+        return 2
+    rc = config.run
+    print(
+        f"Seed A's surprise experiment: {args.seeds} seed(s), {rc.total} steps of {rc.dt} s "
+        f"({rc.total * rc.dt / 60:.1f} simulated minutes), payload at step {rc.payload_start}"
+    )
+    try:
+        metrics = surprise.run(
+            config,
+            args.out,
+            seeds=args.seeds,
+            resume=args.resume,
+            config_text=open(args.config).read(),
+        )
+    except ValueError as err:
+        print(f"curio surprise: {err}", file=sys.stderr)
+        return 2
+    for key in (
+        "rotation_z_peak_after_payload",
+        "forward_z_peak_after_payload",
+        "rotation_policy_fraction_before_payload",
+        "rotation_policy_fraction_surprised",
+        "rotation_policy_fraction_after_relearning",
+        "steps_to_relearn",
+        "steps_to_relearn_nonreactive",
+    ):
+        m = metrics[key]
+        print(f"  {key:<42} {m['mean']:10.3f} ± {m['std']:.3f}")
+    print(
+        f"Figures: {args.out}/figure2.png {args.out}/figure3.png  Metrics: {args.out}/metrics.json"
+    )
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="curio",
@@ -22,13 +63,26 @@ def build_parser() -> argparse.ArgumentParser:
     sub.required = True
 
     demo = sub.add_parser(
-        "demo",
+        "known-answers",
         help="known answers: Baird's counterexample and an off-policy random walk",
         description="Run GTD(λ) and TD(λ) on problems with known answers and print a table.",
     )
-    demo.add_argument("--out", default="runs/demo", help="directory for metrics and the figure")
+    demo.add_argument(
+        "--out", default="runs/known_answers", help="directory for metrics and the figure"
+    )
     demo.add_argument("--seeds", type=_positive_int, default=4, help="seeds run at once (vmap)")
     demo.set_defaults(run=_demo)
+
+    surprise = sub.add_parser(
+        "surprise",
+        help="seed A's surprise experiment in the simulated pen (Figures 2 and 3)",
+        description="Non-reactive, then curious behaviour, then a payload; with a control run.",
+    )
+    surprise.add_argument("--config", default="configs/surprise_pen.toml", help="TOML file")
+    surprise.add_argument("--seeds", type=_positive_int, default=1, help="seeds run at once")
+    surprise.add_argument("--out", default="runs/surprise", help="run directory")
+    surprise.add_argument("--resume", action="store_true", help="continue from a checkpoint")
+    surprise.set_defaults(run=_surprise)
     return parser
 
 

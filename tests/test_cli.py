@@ -26,10 +26,12 @@ def test_demo_writes_metrics_and_figure(tmp_path, capsys):
 
 def test_bad_arguments_say_what_is_allowed(capsys):
     with pytest.raises(SystemExit):
-        cli.main(["demo", "--seeds", "0"])
+        cli.main(["known-answers", "--seeds", "0"])
     assert "expected a positive integer" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         cli.main([])
+    assert cli.main(["surprise", "--config", "no/such/file.toml"]) == 2
+    assert "cannot read the config" in capsys.readouterr().err
 
 
 def test_core_import_stays_light():

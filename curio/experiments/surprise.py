@@ -1,0 +1,353 @@
+"""Seed A's surprise experiment in the simulated pen: phases, seeds, checkpoints, outputs.
+
+Phase 1, the non-reactive behaviour; phase 2, the curious behaviour; phase 3, the 5 lb payload
+with the curious behaviour still on. A control run goes alongside with the same key: identical
+up to the payload, then the non-reactive behaviour again. The whole run is a pure function of
+a key: step t draws its randomness from `fold_in(key, t)`, so it can be cut into chunks, each
+one `lax.scan`, checkpointed between chunks and resumed with the same result.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import json
+import math
+import pathlib
+import sys
+import time
+import tomllib
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from curio.experiments.surprise_agent import AgentConfig, SurpriseAgent
+
+__all__ = ["RunConfig", "SurpriseConfig", "load_config", "run"]
+
+
+@dataclasses.dataclass(frozen=True)
+class RunConfig:
+    """The phases and the payload (seed A: about 10, 2 and at least 5 minutes; 5 lb).
+
+    Attributes:
+      nonreactive_minutes: phase 1, the non-reactive behaviour.
+      curious_minutes: phase 2, the curious behaviour before the payload.
+      payload_minutes: phase 3, after the payload is added.
+      payload_kg: the payload (5 lb = 2.3 kg).
+      dt: the cycle, s (30 ms).
+      chunk_steps: steps per `lax.scan` call; a checkpoint is written after each.
+      seed: the experiment's key: worlds, behaviours and the pixel tiler's draw.
+    """
+
+    nonreactive_minutes: float = 10.0
+    curious_minutes: float = 2.0
+    payload_minutes: float = 5.0
+    payload_kg: float = 2.3
+    dt: float = 0.03
+    chunk_steps: int = 2000
+    seed: int = 0
+
+    def steps(self, minutes: float) -> int:
+        return round(minutes * 60 / self.dt)
+
+    @property
+    def curious_start(self) -> int:
+        return self.steps(self.nonreactive_minutes)
+
+    @property
+    def payload_start(self) -> int:
+        return self.curious_start + self.steps(self.curious_minutes)
+
+    @property
+    def total(self) -> int:
+        return self.payload_start + self.steps(self.payload_minutes)
+
+
+@dataclasses.dataclass(frozen=True)
+class SurpriseConfig:
+    """The whole experiment: `[run]` and `[agent]` of the TOML file."""
+
+    run: RunConfig = dataclasses.field(default_factory=RunConfig)
+    agent: AgentConfig = dataclasses.field(default_factory=AgentConfig)
+
+
+# allowed ranges of every number: (low, high, closed high); None for no bound
+_RANGES: dict[str, dict[str, tuple]] = {
+    "run": {
+        "nonreactive_minutes": (0.0, None),
+        "curious_minutes": (0.0, None),
+        "payload_minutes": (0.0, None),
+        "payload_kg": (0.0, 50.0),
+        "dt": (1e-3, 0.085),
+        "chunk_steps": (1, None),
+        "seed": (0, 2**31 - 1),
+    },
+    "agent": {
+        "alpha": (0.0, None),
+        "beta": (0.0, None),
+        "lam": (0.0, 1.0),
+        "rotation_gamma": (0.0, 1.0),
+        "forward_gamma": (0.0, 1.0),
+        "surprise_decay": (1e-6, 1.0),
+        "tau": (None, None),
+        "k": (1, None),
+        "current_scale": (1.0, None),
+        "current_trace_decay": (0.0, 1.0),
+        "trace_tiles": (1, None),
+        "pixels": (1, 120 * 160),
+        "pixel_tiles": (1, 256),
+        "pixel_tile_width": (1, 256),
+        "drive_speed": (0.0, 0.5),
+        "turn_speed": (0.0, 0.5),
+        "p_rotate": (0.0, 1.0),
+        "mean_rotate_steps": (1.0, None),
+        "turn_steps": (1, None),
+        "epsilon": (0.0, 1.0),
+    },
+}
+
+
+def load_config(path: str | pathlib.Path) -> SurpriseConfig:
+    """Read a surprise experiment TOML file into a SurpriseConfig.
+
+    Raises:
+      ValueError: naming the file and the key, for an unknown section or key, a value of the
+        wrong type, or a value out of its range.
+    """
+    path = pathlib.Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except (OSError, tomllib.TOMLDecodeError) as err:
+        raise ValueError(f"{path}: cannot read the config: {err}") from err
+    sections = {"run": RunConfig, "agent": AgentConfig}
+    for name in data:
+        if name not in sections:
+            raise ValueError(f"{path}: unknown section [{name}]; allowed: {sorted(sections)}")
+    built = {}
+    for name, cls in sections.items():
+        table = data.get(name, {})
+        if not isinstance(table, dict):
+            raise ValueError(f"{path}: [{name}] must be a table")
+        fields = {f.name: f for f in dataclasses.fields(cls)}
+        for key, value in table.items():
+            where = f"{path}: {name}.{key}"
+            if key not in fields:
+                raise ValueError(f"{where} is not a known key; allowed: {sorted(fields)}")
+            default = getattr(cls(), key)
+            kind = type(default)
+            if kind is bool:
+                if not isinstance(value, bool):
+                    raise ValueError(f"{where} must be true or false, got {value!r}")
+            elif kind is int:
+                if isinstance(value, bool) or not isinstance(value, int):
+                    raise ValueError(f"{where} must be an integer, got {value!r}")
+            elif isinstance(value, bool) or not isinstance(value, int | float):
+                raise ValueError(f"{where} must be a number, got {value!r}")
+            low, high = (_RANGES[name].get(key) or (None, None))[:2]
+            if isinstance(value, int | float) and not isinstance(value, bool):
+                if (
+                    not math.isfinite(value)
+                    or (low is not None and value < low)
+                    or (high is not None and value > high)
+                ):
+                    raise ValueError(f"{where} = {value} is out of range [{low}, {high}]")
+        built[name] = cls(
+            **{k: (float(v) if type(getattr(cls(), k)) is float else v) for k, v in table.items()}
+        )
+    config = SurpriseConfig(**built)
+    run_config = config.run
+    if not 0 < run_config.curious_start < run_config.payload_start < run_config.total:
+        raise ValueError(
+            f"{path}: run: every phase must last at least one step of dt = {run_config.dt} s"
+        )
+    return config
+
+
+# --- the run ------------------------------------------------------------------------------------
+
+_SERIES = ("z", "rupee", "policy", "action", "payload", "bump")
+
+
+def _make(config: SurpriseConfig):
+    """The world, the agent, and the jitted init and chunk functions for a config."""
+    from curio import envs
+
+    rc = config.run
+    env = envs.Pen(dt=rc.dt)
+    agent = SurpriseAgent(config.agent, jax.random.fold_in(jax.random.PRNGKey(rc.seed), 1))
+    curious_start, payload_start = rc.curious_start, rc.payload_start
+
+    def init(key):
+        state = env.reset(jax.random.fold_in(key, 0))
+        return state, agent.init(state.obs)
+
+    def one_step(carry, t, key, control):
+        state, astate = carry
+        curious = (t >= curious_start) & ~(control & (t >= payload_start))
+        kg = jnp.where(t >= payload_start, rc.payload_kg, 0.0)
+        state = env.with_payload(state, kg)
+        astate = astate._replace(curious_mode=curious)
+        k_step = jax.random.fold_in(jax.random.fold_in(key, 1), t)
+        astate, command, info = agent.step(astate, state.obs, k_step)
+        state = env.step(state, command)
+        out = (
+            info.z,
+            info.rupee,
+            info.policy,
+            info.action,
+            kg,
+            jnp.any(state.obs["bump"]),
+        )
+        return (state, astate), out
+
+    def chunk(carry, start, length, key, control):
+        def body(c, t):
+            return one_step(c, t, key, control)
+
+        return jax.lax.scan(body, carry, start + jnp.arange(length))
+
+    # axes: seeds × (curious run, control run)
+    init_all = jax.jit(jax.vmap(jax.vmap(init)))
+    chunk_all = jax.jit(
+        jax.vmap(jax.vmap(chunk, in_axes=(0, None, None, 0, 0)), in_axes=(0, None, None, 0, 0)),
+        static_argnums=2,
+    )
+    return env, agent, init_all, chunk_all
+
+
+def _progress(done: int, total: int, started: float) -> None:
+    width = 30
+    filled = int(width * done / total)
+    elapsed = time.perf_counter() - started
+    eta = elapsed / done * (total - done) if done else float("nan")
+    sys.stderr.write(
+        f"\r  [{'#' * filled}{'.' * (width - filled)}] {done}/{total} chunks, "
+        f"{elapsed:5.1f} s elapsed, ~{eta:4.0f} s left "
+    )
+    if done == total:
+        sys.stderr.write("\n")
+    sys.stderr.flush()
+
+
+def run(
+    config: SurpriseConfig,
+    out: str | pathlib.Path,
+    *,
+    seeds: int = 1,
+    resume: bool = False,
+    config_text: str | None = None,
+    stop_after_chunks: int | None = None,
+    progress: bool = True,
+) -> dict[str, Any] | None:
+    """Run the experiment for `seeds` seeds and write everything into `out`.
+
+    Writes `config.toml` (the config used) and `config.json` (every resolved number), one
+    `chunks/chunk_XXXXX.npz` per chunk and orbax checkpoints in `checkpoints/`, then
+    `timeseries.npz`, `metrics.json`, `figure2.png` and `figure3.png`.
+
+    Args:
+      config: the experiment.
+      out: the run directory.
+      seeds: seeds run at once with vmap.
+      resume: continue from the last checkpoint in `out` (the same config and seeds).
+      config_text: the TOML text to save as the config used (default: written from `config`).
+      stop_after_chunks: stop after this many chunks (for tests of resuming), returning None.
+      progress: draw a progress bar on stderr.
+
+    Returns:
+      The metrics dict, or None when stopped early.
+    """
+    from curio.experiments import surprise_metrics as sm
+    from curio.experiments.checkpoint import Checkpointer
+
+    if seeds < 1:
+        raise ValueError(f"seeds must be at least 1, got {seeds}")
+    out = pathlib.Path(out)
+    rc = config.run
+    resolved = {"seeds": seeds, **dataclasses.asdict(config)}
+    (out / "chunks").mkdir(parents=True, exist_ok=True)
+    saved = out / "config.json"
+    if resume:
+        if not saved.exists():
+            raise ValueError(f"{out}: nothing to resume (no config.json)")
+        before = json.loads(saved.read_text())
+        if before != json.loads(json.dumps(resolved)):
+            raise ValueError(f"{out}: --resume needs the same config and seeds as the first run")
+    else:
+        saved.write_text(json.dumps(resolved, indent=2))
+        (out / "config.toml").write_text(config_text or _to_toml(config))
+
+    _, _, init_all, chunk_all = _make(config)
+    base = jax.random.PRNGKey(rc.seed)
+    keys = jax.vmap(lambda s: jax.random.fold_in(base, s))(jnp.arange(2, seeds + 2))
+    keys = jnp.stack([keys, keys], axis=1)  # the control run shares its seed's key
+    control = jnp.tile(jnp.array([False, True]), (seeds, 1))
+
+    bounds = [*range(0, rc.total, rc.chunk_steps), rc.total]
+    chunks = list(itertools.pairwise(bounds))
+    carry = init_all(keys)
+    first = 0
+    with Checkpointer(out / "checkpoints") as ckpt:
+        if resume and (latest := ckpt.latest_step()) is not None:
+            carry = _unpack(ckpt.restore(latest, like=_pack(carry)), carry)
+            first = latest + 1
+        started = time.perf_counter()
+        for index in range(first, len(chunks)):
+            if stop_after_chunks is not None and index >= stop_after_chunks:
+                return None
+            start, end = chunks[index]
+            carry, series = chunk_all(carry, start, end - start, keys, control)
+            arrays = {name: np.asarray(v) for name, v in zip(_SERIES, series, strict=True)}
+            tmp = out / "chunks" / f".chunk_{index:05d}.npz"
+            np.savez(tmp, **arrays)
+            tmp.rename(out / "chunks" / f"chunk_{index:05d}.npz")  # whole, or not there
+            ckpt.save(index, _pack(carry))
+            if progress:
+                _progress(index + 1, len(chunks), started)
+
+    parts = [np.load(out / "chunks" / f"chunk_{i:05d}.npz") for i in range(len(chunks))]
+    ts = {}
+    for name in _SERIES:
+        whole = np.concatenate([p[name] for p in parts], axis=2)  # [seeds, 2, T, ...]
+        ts[name], ts[f"{name}_control"] = whole[:, 0], whole[:, 1]
+    np.savez_compressed(out / "timeseries.npz", **ts)
+    schedule = sm.Schedule(
+        curious_start=rc.curious_start,
+        payload_start=rc.payload_start,
+        total=rc.total,
+        dt=rc.dt,
+        tau=config.agent.tau,
+        k=config.agent.k,
+    )
+    metrics = sm.compute_metrics(ts, schedule)
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    sm.plot_figure2(ts, schedule, out / "figure2.png")
+    sm.plot_figure3(ts, schedule, out / "figure3.png")
+    return metrics
+
+
+def _pack(carry) -> dict[str, jax.Array]:
+    """The carry's leaves by position, without the empty ones (orbax cannot save size 0)."""
+    leaves = jax.tree.leaves(carry)
+    return {f"{i:04d}": leaf for i, leaf in enumerate(leaves) if np.size(leaf)}
+
+
+def _unpack(packed: dict[str, jax.Array], like):
+    """The carry of `like`'s structure with the leaves of `packed` (empty ones from `like`)."""
+    leaves, treedef = jax.tree.flatten(like)
+    leaves = [packed.get(f"{i:04d}", leaf) for i, leaf in enumerate(leaves)]
+    return jax.tree.unflatten(treedef, leaves)
+
+
+def _to_toml(config: SurpriseConfig) -> str:
+    lines = []
+    for section in ("run", "agent"):
+        lines.append(f"[{section}]")
+        for key, value in dataclasses.asdict(getattr(config, section)).items():
+            text = ("true" if value else "false") if isinstance(value, bool) else repr(value)
+            lines.append(f"{key} = {text}")
+        lines.append("")
+    return "\n".join(lines)

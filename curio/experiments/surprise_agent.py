@@ -1,0 +1,257 @@
+"""Seed A's agent: two GVFs, their surprise, and the behaviour it steers, as one pure step.
+
+`agent.step(agent_state, obs, key) -> (agent_state, command, info)` builds the features from a
+Create observation (the simulated worlds' or the robot shell's), updates the horde on the
+transition that ends with this observation, and picks the next action with the non-reactive or
+the curious behaviour; the command is a Drive Direct [left, right] in m/s.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from curio.core import behavior, horde, tiles
+
+__all__ = ["AgentConfig", "AgentInfo", "AgentState", "SurpriseAgent"]
+
+ROTATION, FORWARD = 0, 1  # the two GVFs, and their target policies, in this order
+SIGNALS = ("current", "one", "bump")
+
+
+@dataclasses.dataclass(frozen=True)
+class AgentConfig:
+    """Every number of seed A's agent (White, Modayil & Sutton 2014, "Experiment").
+
+    Attributes:
+      alpha, beta, lam: GTD(λ) step sizes per unit of active-feature norm, and λ.
+      rotation_gamma: γ of the rotation GVF (0.8).
+      forward_gamma: γ of the forward GVF while not bumped (0.95; 0 on a bump).
+      surprise_decay: κ of the surprise averages (0.01).
+      on_policy_surprise: count only steps with ρ > 0 in a GVF's surprise (curio's choice; the
+        paper does not say how ρ = 0 steps enter Eq. 1).
+      unsigned_surprise: use |Z| (the OI reports the current negative, so a heavier draw is a
+        negative error; the paper's Figure 2 shows surprise as a positive spike).
+      tau, k: the switching threshold and decision interval of the curious behaviour.
+      current_scale: battery current, mA, that maps to 1 when normalised (curio's choice).
+      current_trace_decay: decay of the trace of the normalised current (curio's choice).
+      trace_tiles: tiles of the trace's single tiling (16: width 1/16).
+      pixels, pixel_tiles, pixel_tile_width: the forward GVF's pixel tiler (100, 16, 16).
+      drive_speed: wheel speed of forward and reverse, m/s (curio's choice).
+      turn_speed: wheel speed of the rotations, m/s, opposite on the two wheels (curio's choice).
+      p_rotate, mean_rotate_steps, turn_steps: the non-reactive behaviour's choices.
+      epsilon: ε of the behaviours' ε-soft option (0: the paper's).
+    """
+
+    alpha: float = 0.05
+    beta: float = 0.0005
+    lam: float = 0.9
+    rotation_gamma: float = 0.8
+    forward_gamma: float = 0.95
+    surprise_decay: float = 0.01
+    on_policy_surprise: bool = True
+    unsigned_surprise: bool = True
+    tau: float = 0.2
+    k: int = 120
+    current_scale: float = 1500.0
+    current_trace_decay: float = 0.9
+    trace_tiles: int = 16
+    pixels: int = 100
+    pixel_tiles: int = 16
+    pixel_tile_width: int = 16
+    drive_speed: float = 0.2
+    turn_speed: float = 0.2
+    p_rotate: float = 0.01
+    mean_rotate_steps: float = 60.0
+    turn_steps: int = 40
+    epsilon: float = 0.0
+
+
+class AgentState(NamedTuple):
+    """The agent between two steps: its learners, the last step's features and action.
+
+    Attributes:
+      horde: HordeState of the two GVFs.
+      x: the last observation's active feature indices, by feature group.
+      signals: the last observation's signals (current mA, 1, bump), [3].
+      trace: the decaying trace of the normalised current, [].
+      action: the last action, int32 []; mu: its μ(a|x), [].
+      curious: CuriousState; nonreactive: NonReactiveState.
+      curious_mode: whether the curious behaviour acts (else the non-reactive one), bool [].
+    """
+
+    horde: horde.HordeState
+    x: dict
+    signals: jax.Array
+    trace: jax.Array
+    action: jax.Array
+    mu: jax.Array
+    curious: behavior.CuriousState
+    nonreactive: behavior.NonReactiveState
+    curious_mode: jax.Array
+
+
+class AgentInfo(NamedTuple):
+    """What one step reports (GVF axis: rotation, forward).
+
+    Attributes:
+      delta, z, rupee: per GVF, [2].
+      policy: the target policy the curious behaviour follows (0 rotate, 1 forward), −1 under
+        the non-reactive behaviour, int32 [].
+      action: the action taken, int32 []; mu: its μ, [].
+    """
+
+    delta: jax.Array
+    z: jax.Array
+    rupee: jax.Array
+    policy: jax.Array
+    action: jax.Array
+    mu: jax.Array
+
+
+class SurpriseAgent:
+    """Seed A's two GVFs learned with GTD(λ), surprise, and the curious or non-reactive behaviour.
+
+    Args:
+      config: AgentConfig.
+      key: draws the pixel tiler's 100 pixels and channels, once.
+    """
+
+    def __init__(self, config: AgentConfig, key):
+        self.config = c = config
+        self.trace_tiler = tiles.UniformTiler(0.0, 1.0, c.trace_tiles)
+        self.pixel_tiler = tiles.PixelTiler.create(
+            key, num_pixels=c.pixels, num_tiles=c.pixel_tiles, tile_width=c.pixel_tile_width
+        )
+        common = dict(alpha=c.alpha, beta=c.beta, lam=c.lam)
+        spec = horde.HordeSpec(
+            signals=SIGNALS,
+            policies=("rotate", "forward"),
+            features={
+                "trace": (self.trace_tiler.num_features, self.trace_tiler.num_active),
+                "pixels": (self.pixel_tiler.num_features, self.pixel_tiler.num_active),
+            },
+            questions=(
+                horde.Question(
+                    "rotation",
+                    cumulant="current",
+                    policy="rotate",
+                    features="trace",
+                    gamma=c.rotation_gamma,
+                    **common,
+                ),
+                horde.Question(
+                    "forward",
+                    cumulant="one",
+                    policy="forward",
+                    features="pixels",
+                    gamma=c.forward_gamma,
+                    terminal="bump",
+                    **common,
+                ),
+            ),
+            surprise_decay=c.surprise_decay,
+            surprise_on_policy=c.on_policy_surprise,
+            unsigned_surprise=c.unsigned_surprise,
+        )
+        self.horde = horde.Horde(spec)
+        # π(·|x) of the two target policies: always rotate counter-clockwise, always forward
+        self.pi = jnp.stack(
+            [behavior.one_hot(behavior.ROTATE_CCW), behavior.one_hot(behavior.FORWARD)]
+        )
+        d, t = c.drive_speed, c.turn_speed
+        # Drive Direct [left, right] of forward, reverse, stop, rotate cw, rotate ccw
+        self.wheels = jnp.array([[d, d], [-d, -d], [0.0, 0.0], [t, -t], [-t, t]], jnp.float32)
+
+    def _features(self, trace, obs):
+        c = self.config
+        current = jnp.asarray(obs["current"], jnp.float32)
+        level = tiles.normalize(-current, low=0.0, high=c.current_scale)
+        trace = tiles.decaying_trace(trace, level, decay=c.current_trace_decay)
+        x = {"trace": self.trace_tiler(trace), "pixels": self.pixel_tiler(obs["image"])}
+        bump = jnp.any(jnp.asarray(obs["bump"])).astype(jnp.float32)
+        return trace, x, jnp.stack([current, jnp.float32(1.0), bump])
+
+    def init(self, obs, *, curious: bool = False) -> AgentState:
+        """The agent before its first action, having seen `obs`."""
+        trace, x, signals = self._features(
+            tiles.normalize(
+                -jnp.asarray(obs["current"], jnp.float32), low=0.0, high=self.config.current_scale
+            ),
+            obs,
+        )
+        return AgentState(
+            horde=self.horde.init(),
+            x=x,
+            signals=signals,
+            trace=trace,
+            action=jnp.int32(behavior.STOP),
+            mu=jnp.float32(1.0),
+            curious=behavior.curious_init(FORWARD),
+            nonreactive=behavior.nonreactive_init(),
+            curious_mode=jnp.asarray(curious),
+        )
+
+    def step(self, state: AgentState, obs, key) -> tuple[AgentState, jax.Array, AgentInfo]:
+        """Learn from the transition ending in `obs`, then choose the next command.
+
+        Args:
+          state: AgentState.
+          obs: the Create observation dict (`image`, `bump`, `current`, ...).
+          key: PRNG key for the behaviour.
+
+        Returns:
+          (new state, Drive Direct command [left, right] m/s, AgentInfo).
+        """
+        c = self.config
+        trace, x, signals = self._features(state.trace, obs)
+        hs, hinfo = self.horde.update(
+            state.horde,
+            x=state.x,
+            x_next=x,
+            signals=state.signals,
+            signals_next=signals,
+            pi=self.pi,
+            action=state.action,
+            mu=state.mu,
+        )
+        k_curious, k_plain = jax.random.split(key)
+        cs, cout = behavior.curious_step(
+            k_curious, state.curious, hinfo.policy_z, self.pi, tau=c.tau, k=c.k, epsilon=c.epsilon
+        )
+        ns, nout = behavior.nonreactive_step(
+            k_plain,
+            state.nonreactive,
+            jnp.asarray(obs["bump"]).astype(bool),
+            p_rotate=c.p_rotate,
+            mean_rotate_steps=c.mean_rotate_steps,
+            turn_steps=c.turn_steps,
+            epsilon=c.epsilon,
+        )
+        mode = state.curious_mode
+        out = jax.tree.map(lambda a, b: jnp.where(mode, a, b), cout, nout)
+        new = AgentState(
+            horde=hs,
+            x=x,
+            signals=signals,
+            trace=trace,
+            action=out.action,
+            mu=out.mu,
+            curious=jax.tree.map(lambda new, old: jnp.where(mode, new, old), cs, state.curious),
+            nonreactive=jax.tree.map(
+                lambda new, old: jnp.where(mode, old, new), ns, state.nonreactive
+            ),
+            curious_mode=mode,
+        )
+        info = AgentInfo(
+            delta=hinfo.delta,
+            z=hinfo.z,
+            rupee=hinfo.rupee,
+            policy=jnp.where(mode, cout.policy, -1).astype(jnp.int32),
+            action=out.action,
+            mu=out.mu,
+        )
+        return new, self.wheels[out.action], info

@@ -1,0 +1,131 @@
+"""Seed A's surprise experiment: the config file, the phases, resuming, and the result."""
+
+from __future__ import annotations
+
+import json
+import pathlib
+
+import numpy as np
+import pytest
+
+from curio.experiments import surprise
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+TINY = """
+[run]
+nonreactive_minutes = 0.1   # 200 steps
+curious_minutes = 0.05      # 100 steps
+payload_minutes = 0.1       # 200 steps
+chunk_steps = 125
+"""
+
+
+def write(tmp_path, text, name="c.toml"):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def test_the_shipped_config_holds_the_papers_numbers():
+    config = surprise.load_config(ROOT / "configs" / "surprise_pen.toml")
+    rc, ac = config.run, config.agent
+    assert (rc.curious_start, rc.payload_start, rc.total) == (20_000, 24_000, 34_000)
+    assert rc.payload_kg == 2.3 and rc.dt == 0.03
+    assert (ac.alpha, ac.beta, ac.lam) == (0.05, 0.0005, 0.9)
+    assert (ac.rotation_gamma, ac.forward_gamma, ac.surprise_decay) == (0.8, 0.95, 0.01)
+    assert (ac.tau, ac.k, ac.trace_tiles, ac.pixels, ac.pixel_tiles) == (0.2, 120, 16, 100, 16)
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("[world]\nx = 1\n", r"unknown section \[world\]"),
+        ("[run]\nminutes = 1\n", r"run.minutes is not a known key"),
+        ("[agent]\nlam = 1.5\n", r"agent.lam = 1.5 is out of range \[0.0, 1.0\]"),
+        ("[agent]\nk = 2.5\n", r"agent.k must be an integer"),
+        ("[agent]\nunsigned_surprise = 1\n", r"agent.unsigned_surprise must be true or false"),
+        ("[run]\ncurious_minutes = 0.0\n", r"every phase must last at least one step"),
+        ("[run\n", r"cannot read the config"),
+    ],
+)
+def test_bad_config_names_the_file_and_key(tmp_path, text, message):
+    path = write(tmp_path, text)
+    with pytest.raises(ValueError, match=message) as err:
+        surprise.load_config(path)
+    assert str(path) in str(err.value)
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("tiny")
+    config = surprise.load_config(write(out, TINY, "tiny.toml"))
+    metrics = surprise.run(config, out / "run", seeds=2, config_text=TINY, progress=False)
+    return config, out / "run", metrics
+
+
+def test_phases_and_payload_timing(tiny_run):
+    config, out, _ = tiny_run
+    ts = np.load(out / "timeseries.npz")
+    rc = config.run
+    assert ts["z"].shape == (2, rc.total, 2) and ts["policy"].shape == (2, rc.total)
+    # the payload goes on at payload_start, in both runs
+    for key in ("payload", "payload_control"):
+        np.testing.assert_array_equal(ts[key][:, : rc.payload_start], 0.0)
+        np.testing.assert_allclose(ts[key][:, rc.payload_start :], 2.3)
+    # non-reactive (policy −1) in phase 1; curious (a target policy) in phase 2, both runs
+    for key in ("policy", "policy_control"):
+        assert np.all(ts[key][:, : rc.curious_start] == -1)
+        assert np.all(ts[key][:, rc.curious_start : rc.payload_start] >= 0)
+    # after the payload the curious run stays curious and the control is non-reactive again
+    assert np.all(ts["policy"][:, rc.payload_start :] >= 0)
+    assert np.all(ts["policy_control"][:, rc.payload_start :] == -1)
+    # the two runs are the same run until the payload
+    np.testing.assert_array_equal(
+        ts["action"][:, : rc.payload_start], ts["action_control"][:, : rc.payload_start]
+    )
+
+
+def test_outputs_are_written(tiny_run):
+    _, out, metrics = tiny_run
+    assert json.loads(json.dumps(metrics)) == json.loads((out / "metrics.json").read_text())
+    for name in ("config.toml", "config.json", "timeseries.npz", "metrics.json"):
+        assert (out / name).stat().st_size > 0
+    for name in ("figure2.png", "figure3.png"):
+        assert (out / name).read_bytes().startswith(b"\x89PNG")
+    saved = json.loads((out / "metrics.json").read_text())
+    assert set(saved) >= {
+        "rotation_z_peak_after_payload",
+        "forward_z_peak_after_payload",
+        "rotation_policy_fraction_before_payload",
+        "rotation_policy_fraction_surprised",
+        "rotation_policy_fraction_after_relearning",
+        "steps_to_relearn",
+        "steps_to_relearn_nonreactive",
+    }
+    assert len(saved["steps_to_relearn"]["per_seed"]) == 2
+    assert (out / "config.toml").read_text() == TINY
+
+
+def test_a_resumed_run_ends_as_an_uninterrupted_one(tiny_run, tmp_path):
+    config, whole, _ = tiny_run
+    out = tmp_path / "resumed"
+    assert surprise.run(config, out, seeds=2, stop_after_chunks=2, progress=False) is None
+    assert not (out / "metrics.json").exists()
+    surprise.run(config, out, seeds=2, resume=True, progress=False)
+    a, b = np.load(whole / "timeseries.npz"), np.load(out / "timeseries.npz")
+    assert set(a) == set(b)
+    for key in a:
+        np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+    assert json.loads((whole / "metrics.json").read_text()) == json.loads(
+        (out / "metrics.json").read_text()
+    )
+
+
+def test_resume_refuses_a_different_config(tiny_run, tmp_path):
+    config, _, _ = tiny_run
+    out = tmp_path / "other"
+    surprise.run(config, out, seeds=1, stop_after_chunks=1, progress=False)
+    with pytest.raises(ValueError, match="same config and seeds"):
+        surprise.run(config, out, seeds=2, resume=True, progress=False)
+    with pytest.raises(ValueError, match="nothing to resume"):
+        surprise.run(config, tmp_path / "empty", seeds=1, resume=True, progress=False)
