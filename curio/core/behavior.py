@@ -56,6 +56,7 @@ __all__ = [
     "nonreactive_step",
     "one_hot",
     "switch",
+    "timed_nonreactive_step",
 ]
 
 FORWARD, REVERSE, STOP, ROTATE_CW, ROTATE_CCW = range(5)
@@ -444,6 +445,112 @@ def nonreactive_step(
         ),
         turn=pick(jnp.where(rotated, action, intended), turn, turn, turn),
         steps_left=pick(turn_steps, countdown, steps_left, steps_left),
+    )
+    output = BehaviorOutput(action=action, mu=mu, probs=probs, policy=jnp.asarray(-1, jnp.int32))
+    return new_state, output
+
+
+def _geometric(key, mean) -> jax.Array:
+    """A draw from the geometric distribution on {1, 2, ...} with the given mean (≥ 1)."""
+    mean = jnp.asarray(mean, jnp.float32)
+    u = jax.random.uniform(key, (), minval=jnp.finfo(jnp.float32).tiny, maxval=1.0)
+    q = 1.0 - 1.0 / jnp.maximum(mean, 1.0)
+    n = jnp.ceil(jnp.log(u) / jnp.log(jnp.maximum(q, jnp.finfo(jnp.float32).tiny)))
+    return jnp.where(mean <= 1.0, 1, jnp.clip(n, 1, 2**30)).astype(jnp.int32)
+
+
+def timed_nonreactive_step(
+    key,
+    state: NonReactiveState,
+    bump,
+    *,
+    mean_forward_steps=100.0,
+    mean_rotate_steps=60.0,
+    turn_steps=40,
+) -> tuple[NonReactiveState, BehaviorOutput]:
+    """The non-reactive behaviour with its segment lengths drawn when each segment starts.
+
+    The same behaviour as `nonreactive_step` (forward until a bump, counter-clockwise rotations
+    in free space, turn away after a bump), but each forward run and each free rotation has a
+    length drawn from a geometric distribution when it begins, kept in `steps_left`. Given that
+    state every action is certain, μ(a|x) = 1, except the coin after a bump on both sides
+    (μ = ½ for each turn):
+
+        bump:                   turn away, then turn_steps more turning steps (direction as in
+                                `nonreactive_step`)
+        TURN_AWAY, steps_left:  keep turning; when it ends, FORWARD for N ~ Geom(mean_forward)
+        FREE_ROTATE, steps_left: ROTATE_CCW; when it ends, FORWARD for N ~ Geom(mean_forward)
+        FORWARD, steps_left:    FORWARD; when it ends, FREE_ROTATE for M ~ Geom(mean_rotate)
+
+    (a FORWARD state with steps_left ≤ 0, as `nonreactive_init` gives, draws its length first).
+
+    Args:
+      key: a `jax.random` key.
+      state: NonReactiveState.
+      bump: [left, right] bump sensors, bool [2].
+      mean_forward_steps: mean length ≥ 1 of a forward run between free rotations, steps.
+      mean_rotate_steps: mean length ≥ 1 of a free-space rotation, steps.
+      turn_steps: turning steps ≥ 1 after a bump.
+
+    Returns:
+      (new state, BehaviorOutput(action, mu, probs, policy=-1)).
+
+    Note:
+      Why a second form: in `nonreactive_step` a free rotation starts with probability
+      p_rotate on each forward step, so the first step of each rotation has μ(ccw) = p_rotate
+      and an off-policy learner of "always rotate" sees ρ = 1/p_rotate (100 at the defaults):
+      exact, but a large, rare ratio that makes GTD(λ) with α = 0.05 on one active feature
+      unstable. Drawing the lengths up front moves that randomness into the behaviour's state,
+      so ρ is 0 or 1 (2 after a coin) and the importance-sampling ratio is still exact.
+    """
+    check_shape("bump", bump, (2,), "[left, right]")
+    for name, value in (
+        ("mean_forward_steps", mean_forward_steps),
+        ("mean_rotate_steps", mean_rotate_steps),
+        ("turn_steps", turn_steps),
+    ):
+        check_scalar(name, value)
+        check_range(name, value, 1)
+    for name, value in state._asdict().items():
+        check_scalar(f"state.{name}", value)
+
+    k_coin, k_forward, k_rotate = jax.random.split(key, 3)
+    bump = jnp.asarray(bump).astype(bool)
+    left, right = bump[0], bump[1]
+    mode, turn, steps_left = state.mode, state.turn, state.steps_left
+    forward_len = _geometric(k_forward, mean_forward_steps)
+    rotate_len = _geometric(k_rotate, mean_rotate_steps)
+    # a FORWARD state without a length (as at the start) draws one now
+    fresh = (mode == MODE_FORWARD) & (steps_left <= 0)
+    steps_left = jnp.where(fresh, forward_len, steps_left)
+    turning = (mode == MODE_TURN_AWAY) & (steps_left > 0)
+    bumped = left | right
+
+    coin = jax.random.bernoulli(k_coin)
+    away = jnp.where(
+        left & right, jnp.where(coin, ROTATE_CW, ROTATE_CCW), jnp.where(left, ROTATE_CW, ROTATE_CCW)
+    )
+    bump_turn = jnp.where(turning, turn, away)
+    both = bumped & ~turning & left & right
+    rotating = mode == MODE_FREE_ROTATE
+    action = jnp.where(
+        bumped, bump_turn, jnp.where(turning, turn, jnp.where(rotating, ROTATE_CCW, FORWARD))
+    ).astype(jnp.int32)
+    probs = jnp.where(both, 0.5 * _unit(ROTATE_CW) + 0.5 * _unit(ROTATE_CCW), _unit(action))
+    mu = probs[action]
+
+    # after a bump, turn_steps more turning steps follow, as in `nonreactive_step`
+    left_after = jnp.where(bumped, jnp.asarray(turn_steps, jnp.int32) + 1, steps_left) - 1
+    ended = left_after <= 0
+    new_mode = jnp.where(bumped, MODE_TURN_AWAY, mode)
+    # a segment that ends hands over: a turn or a rotation to a forward run, a forward run to
+    # a free rotation
+    next_mode = jnp.where(new_mode == MODE_FORWARD, MODE_FREE_ROTATE, MODE_FORWARD)
+    next_len = jnp.where(new_mode == MODE_FORWARD, rotate_len, forward_len)
+    new_state = NonReactiveState(
+        mode=jnp.where(ended, next_mode, new_mode).astype(jnp.int32),
+        turn=jnp.where(bumped, bump_turn, turn).astype(jnp.int32),
+        steps_left=jnp.where(ended, next_len, left_after).astype(jnp.int32),
     )
     output = BehaviorOutput(action=action, mu=mu, probs=probs, policy=jnp.asarray(-1, jnp.int32))
     return new_state, output

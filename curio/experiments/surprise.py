@@ -102,7 +102,7 @@ _RANGES: dict[str, dict[str, tuple]] = {
         "pixel_tile_width": (1, 256),
         "drive_speed": (0.0, 0.5),
         "turn_speed": (0.0, 0.5),
-        "p_rotate": (0.0, 1.0),
+        "p_rotate": (1e-6, 1.0),
         "mean_rotate_steps": (1.0, None),
         "turn_steps": (1, None),
         "epsilon": (0.0, 1.0),

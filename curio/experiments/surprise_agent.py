@@ -42,6 +42,9 @@ class AgentConfig:
       pixels, pixel_tiles, pixel_tile_width: the forward GVF's pixel tiler (100, 16, 16).
       drive_speed: wheel speed of forward and reverse, m/s (curio's choice).
       turn_speed: wheel speed of the rotations, m/s, opposite on the two wheels (curio's choice).
+      timed_nonreactive: draw each forward run's and rotation's length when it starts
+        (`behavior.timed_nonreactive_step`, mean forward run 1/p_rotate steps), so every ρ is 0
+        or 1; otherwise `behavior.nonreactive_step`, whose rotation starts have ρ = 1/p_rotate.
       p_rotate, mean_rotate_steps, turn_steps: the non-reactive behaviour's choices.
       epsilon: ε of the behaviours' ε-soft option (0: the paper's).
     """
@@ -64,6 +67,7 @@ class AgentConfig:
     pixel_tile_width: int = 16
     drive_speed: float = 0.2
     turn_speed: float = 0.2
+    timed_nonreactive: bool = True
     p_rotate: float = 0.01
     mean_rotate_steps: float = 60.0
     turn_steps: int = 40
@@ -222,15 +226,26 @@ class SurpriseAgent:
         cs, cout = behavior.curious_step(
             k_curious, state.curious, hinfo.policy_z, self.pi, tau=c.tau, k=c.k, epsilon=c.epsilon
         )
-        ns, nout = behavior.nonreactive_step(
-            k_plain,
-            state.nonreactive,
-            jnp.asarray(obs["bump"]).astype(bool),
-            p_rotate=c.p_rotate,
-            mean_rotate_steps=c.mean_rotate_steps,
-            turn_steps=c.turn_steps,
-            epsilon=c.epsilon,
-        )
+        bump = jnp.asarray(obs["bump"]).astype(bool)
+        if c.timed_nonreactive:
+            ns, nout = behavior.timed_nonreactive_step(
+                k_plain,
+                state.nonreactive,
+                bump,
+                mean_forward_steps=1.0 / c.p_rotate,
+                mean_rotate_steps=c.mean_rotate_steps,
+                turn_steps=c.turn_steps,
+            )
+        else:
+            ns, nout = behavior.nonreactive_step(
+                k_plain,
+                state.nonreactive,
+                bump,
+                p_rotate=c.p_rotate,
+                mean_rotate_steps=c.mean_rotate_steps,
+                turn_steps=c.turn_steps,
+                epsilon=c.epsilon,
+            )
         mode = state.curious_mode
         out = jax.tree.map(lambda a, b: jnp.where(mode, a, b), cout, nout)
         new = AgentState(

@@ -593,3 +593,66 @@ def test_k_must_be_whole():
         behavior.curious_step(
             jax.random.key(0), behavior.curious_init(), jnp.zeros(2), jnp.eye(5)[:2], tau=0.2, k=2.5
         )
+
+
+# ------------------------------------------------------------- the timed non-reactive behaviour
+
+
+def _timed_run(seed, steps=20_000, bump_rate=0.0):
+    def step(state, inputs):
+        k, bump = inputs
+        state, out = behavior.timed_nonreactive_step(
+            k, state, bump, mean_forward_steps=50.0, mean_rotate_steps=20.0, turn_steps=7
+        )
+        return state, (state, out)
+
+    keys = jax.random.split(jax.random.key(seed), steps)
+    bumps = jax.random.bernoulli(jax.random.key(seed + 1), bump_rate, (steps, 2))
+    return jax.jit(lambda k, b: jax.lax.scan(step, behavior.nonreactive_init(), (k, b))[1])(
+        keys, bumps
+    )
+
+
+def _runs(flags):
+    """Lengths of the runs of True in a 1-D bool array."""
+    edges = np.diff(np.concatenate([[0], flags.astype(int), [0]]))
+    return np.flatnonzero(edges == -1) - np.flatnonzero(edges == 1)
+
+
+def test_timed_nonreactive_acts_with_certainty_and_the_drawn_lengths():
+    _, out = _timed_run(0)
+    action, mu, probs = (np.asarray(v) for v in (out.action, out.mu, out.probs))
+    np.testing.assert_array_equal(mu, 1.0)  # no bumps: every action is certain
+    np.testing.assert_array_equal(mu, probs[np.arange(len(action)), action])
+    assert set(np.unique(action)) == {behavior.FORWARD, behavior.ROTATE_CCW}
+    forward = _runs(action == behavior.FORWARD)[1:-1]  # whole runs only
+    rotate = _runs(action == behavior.ROTATE_CCW)[1:-1]
+    # geometric lengths: mean m, sd √(m(m−1)); 5 standard errors
+    for lengths, m in ((forward, 50.0), (rotate, 20.0)):
+        se = np.sqrt(m * (m - 1) / len(lengths))
+        assert abs(lengths.mean() - m) < 5 * se, (lengths.mean(), m)
+
+
+def test_timed_nonreactive_turns_away_from_bumps():
+    state = behavior.nonreactive_init()
+    key = jax.random.key(3)
+    for bump, turn in (([True, False], behavior.ROTATE_CW), ([False, True], behavior.ROTATE_CCW)):
+        s, out = behavior.timed_nonreactive_step(key, state, jnp.array(bump), turn_steps=3)
+        assert int(out.action) == turn and float(out.mu) == 1.0
+        for _ in range(3):  # keeps turning for turn_steps more steps without a bump
+            s, out = behavior.timed_nonreactive_step(
+                key, s, jnp.array([False, False]), turn_steps=3
+            )
+            assert int(out.action) == turn
+        s, out = behavior.timed_nonreactive_step(key, s, jnp.array([False, False]), turn_steps=3)
+        assert int(out.action) == behavior.FORWARD
+    # both sides: a fair coin, and μ says so
+    _, out = behavior.timed_nonreactive_step(key, state, jnp.array([True, True]))
+    assert float(out.mu) == 0.5 and int(out.action) in (behavior.ROTATE_CW, behavior.ROTATE_CCW)
+
+
+def test_timed_nonreactive_mu_matches_probs_with_bumps():
+    _, out = _timed_run(5, steps=5000, bump_rate=0.05)
+    action, mu, probs = (np.asarray(v) for v in (out.action, out.mu, out.probs))
+    np.testing.assert_array_equal(mu, probs[np.arange(len(action)), action])
+    assert set(np.unique(mu)) <= {0.5, 1.0}

@@ -129,3 +129,28 @@ def test_resume_refuses_a_different_config(tiny_run, tmp_path):
         surprise.run(config, out, seeds=2, resume=True, progress=False)
     with pytest.raises(ValueError, match="nothing to resume"):
         surprise.run(config, tmp_path / "empty", seeds=1, resume=True, progress=False)
+
+
+def test_the_payload_surprises_the_rotation_gvf_and_not_the_forward_one(tmp_path):
+    """The paper's qualitative result, at its durations, for two seeds (about 20 s)."""
+    config = surprise.load_config(ROOT / "configs" / "surprise_pen.toml")
+    rc = config.run
+    metrics = surprise.run(config, tmp_path / "run", seeds=2, progress=False)
+    ts = np.load(tmp_path / "run" / "timeseries.npz")
+    z = ts["z"]
+    curious = slice(rc.curious_start, rc.payload_start)
+    after = slice(rc.payload_start, rc.payload_start + 2000)
+    for seed in range(2):
+        rotation_before, rotation_after = z[seed, curious, 0].max(), z[seed, after, 0].max()
+        forward_before, forward_after = (
+            z[seed, curious, 1].max(),
+            z[seed, rc.payload_start :, 1].max(),
+        )
+        # the load surprises the rotation GVF well past τ and past anything before it ...
+        assert rotation_after > max(1.3 * rotation_before, 2 * config.agent.tau)
+        # ... while the forward GVF's surprise stays as it was before the load
+        assert forward_after < 1.5 * forward_before
+    # and the curious behaviour relearns faster than the non-reactive one
+    curious_steps = metrics["steps_to_relearn"]["per_seed"]
+    plain_steps = metrics["steps_to_relearn_nonreactive"]["per_seed"]
+    assert all(c < p for c, p in zip(curious_steps, plain_steps, strict=True))
