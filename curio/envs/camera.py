@@ -32,6 +32,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from curio.core._checks import concrete
+
 __all__ = [
     "PEN_CAMERA",
     "ROOMS_CAMERA",
@@ -389,16 +391,6 @@ def _check_shape(name, value, expected, what):
         raise ValueError(f"{name}: expected shape {shown} {what}, got {got}")
 
 
-def _concrete(value):
-    """`value` as a NumPy array if it is known at trace time, else None."""
-    if isinstance(value, jax.core.Tracer):
-        return None
-    try:
-        return np.asarray(value)
-    except (jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError):
-        return None
-
-
 def _check_walls(walls) -> None:
     """Shapes of a WallSet always; its values when they are known at trace time."""
     if not all(hasattr(walls, name) for name in WallSet._fields):
@@ -407,7 +399,7 @@ def _check_walls(walls) -> None:
     k = np.shape(walls.segments)[0]
     _check_shape("walls.colors", walls.colors, (k, 3), "one RGB row per segment")
     _check_shape("walls.stripe", walls.stripe, (k,), "one period per segment")
-    stripe, colors = _concrete(walls.stripe), _concrete(walls.colors)
+    stripe, colors = concrete(walls.stripe), concrete(walls.colors)
     if stripe is not None and not np.all(stripe > 0):
         raise ValueError(f"walls.stripe must be > 0 m, got {stripe[~(stripe > 0)][0]}")
     if colors is not None and not np.all((colors >= 0) & (colors <= 1)):
