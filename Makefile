@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml
 	@touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/curio surprise --config configs/surprise_pen.toml --seeds 4 --out runs/surprise
+	$(BIN)/curio surprise --config configs/surprise_pen.toml --seeds 4 --out runs/surprise --overwrite
 
 known-answers: $(STAMP)
 	$(BIN)/curio known-answers --out runs/known_answers

@@ -32,6 +32,7 @@ def _surprise(args: argparse.Namespace) -> int:
             args.out,
             seeds=args.seeds,
             resume=args.resume,
+            overwrite=args.overwrite,
             config_text=open(args.config).read(),
         )
     except ValueError as err:
@@ -82,6 +83,7 @@ def build_parser() -> argparse.ArgumentParser:
     surprise.add_argument("--seeds", type=_positive_int, default=1, help="seeds run at once")
     surprise.add_argument("--out", default="runs/surprise", help="run directory")
     surprise.add_argument("--resume", action="store_true", help="continue from a checkpoint")
+    surprise.add_argument("--overwrite", action="store_true", help="replace a run already in --out")
     surprise.set_defaults(run=_surprise)
     return parser
 

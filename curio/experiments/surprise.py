@@ -14,6 +14,7 @@ import itertools
 import json
 import math
 import pathlib
+import shutil
 import sys
 import time
 import tomllib
@@ -92,6 +93,8 @@ _RANGES: dict[str, dict[str, tuple]] = {
         "rotation_gamma": (0.0, 1.0),
         "forward_gamma": (0.0, 1.0),
         "surprise_decay": (1e-6, 1.0),
+        "surprise_eps": (0.0, None),
+        "progress_decay": (1e-6, 1.0),
         "tau": (None, None),
         "k": (1, None),
         "current_scale": (1.0, None),
@@ -177,12 +180,12 @@ def _make(config: SurpriseConfig):
 
     rc = config.run
     env = envs.Pen(dt=rc.dt)
-    agent = SurpriseAgent(config.agent, jax.random.fold_in(jax.random.PRNGKey(rc.seed), 1))
+    agent = SurpriseAgent(config.agent)
     curious_start, payload_start = rc.curious_start, rc.payload_start
 
     def init(key):
         state = env.reset(jax.random.fold_in(key, 0))
-        return state, agent.init(state.obs)
+        return state, agent.init(state.obs, jax.random.fold_in(key, 2))
 
     def one_step(carry, t, key, control):
         state, astate = carry
@@ -191,16 +194,11 @@ def _make(config: SurpriseConfig):
         state = env.with_payload(state, kg)
         astate = astate._replace(curious_mode=curious)
         k_step = jax.random.fold_in(jax.random.fold_in(key, 1), t)
+        # step t's record: the transition that ends in this observation, and the action taken
+        bump = jnp.any(state.obs["bump"])
         astate, command, info = agent.step(astate, state.obs, k_step)
         state = env.step(state, command)
-        out = (
-            info.z,
-            info.rupee,
-            info.policy,
-            info.action,
-            kg,
-            jnp.any(state.obs["bump"]),
-        )
+        out = (info.z, info.rupee, info.policy, info.action, kg, bump)
         return (state, astate), out
 
     def chunk(carry, start, length, key, control):
@@ -238,6 +236,7 @@ def run(
     *,
     seeds: int = 1,
     resume: bool = False,
+    overwrite: bool = False,
     config_text: str | None = None,
     stop_after_chunks: int | None = None,
     progress: bool = True,
@@ -253,6 +252,8 @@ def run(
       out: the run directory.
       seeds: seeds run at once with vmap.
       resume: continue from the last checkpoint in `out` (the same config and seeds).
+      overwrite: replace a run already in `out` (otherwise that is an error, so nothing saved
+        is lost by mistake).
       config_text: the TOML text to save as the config used (default: written from `config`).
       stop_after_chunks: stop after this many chunks (for tests of resuming), returning None.
       progress: draw a progress bar on stderr.
@@ -277,6 +278,15 @@ def run(
         if before != json.loads(json.dumps(resolved)):
             raise ValueError(f"{out}: --resume needs the same config and seeds as the first run")
     else:
+        earlier = [p for p in (out / "chunks", out / "checkpoints") if any(p.glob("*"))]
+        if earlier and not overwrite:
+            raise ValueError(
+                f"{out} already holds a run; continue it with --resume, or replace it with "
+                "--overwrite, or choose another --out"
+            )
+        for path in earlier:
+            shutil.rmtree(path)
+        (out / "chunks").mkdir(parents=True, exist_ok=True)
         saved.write_text(json.dumps(resolved, indent=2))
         (out / "config.toml").write_text(config_text or _to_toml(config))
 

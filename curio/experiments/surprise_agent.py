@@ -31,6 +31,8 @@ class AgentConfig:
       rotation_gamma: γ of the rotation GVF (0.8).
       forward_gamma: γ of the forward GVF while not bumped (0.95; 0 on a bump).
       surprise_decay: κ of the surprise averages (0.01).
+      surprise_eps: ε of Z = δ̄/√(var + ε).
+      progress_decay: β₀ of the RUPEE average (curio's choice).
       on_policy_surprise: count only steps with ρ > 0 in a GVF's surprise (curio's choice; the
         paper does not say how ρ = 0 steps enter Eq. 1).
       unsigned_surprise: use |Z| (the OI reports the current negative, so a heavier draw is a
@@ -46,7 +48,8 @@ class AgentConfig:
         (`behavior.timed_nonreactive_step`, mean forward run 1/p_rotate steps), so every ρ is 0
         or 1; otherwise `behavior.nonreactive_step`, whose rotation starts have ρ = 1/p_rotate.
       p_rotate, mean_rotate_steps, turn_steps: the non-reactive behaviour's choices.
-      epsilon: ε of the behaviours' ε-soft option (0: the paper's).
+      epsilon: ε of the curious behaviour's ε-soft option, and of the non-reactive one's when
+        it is not timed (the timed one has none); 0 is the paper's.
     """
 
     alpha: float = 0.05
@@ -55,6 +58,8 @@ class AgentConfig:
     rotation_gamma: float = 0.8
     forward_gamma: float = 0.95
     surprise_decay: float = 0.01
+    surprise_eps: float = 1e-8
+    progress_decay: float = 0.001
     on_policy_surprise: bool = True
     unsigned_surprise: bool = True
     tau: float = 0.2
@@ -79,6 +84,7 @@ class AgentState(NamedTuple):
 
     Attributes:
       horde: HordeState of the two GVFs.
+      pixels: the forward GVF's PixelTiler (its pixels and channels, drawn once by `init`).
       x: the last observation's active feature indices, by feature group.
       signals: the last observation's signals (current mA, 1, bump), [3].
       trace: the decaying trace of the normalised current, [].
@@ -88,6 +94,7 @@ class AgentState(NamedTuple):
     """
 
     horde: horde.HordeState
+    pixels: tiles.PixelTiler
     x: dict
     signals: jax.Array
     trace: jax.Array
@@ -119,24 +126,35 @@ class AgentInfo(NamedTuple):
 class SurpriseAgent:
     """Seed A's two GVFs learned with GTD(λ), surprise, and the curious or non-reactive behaviour.
 
+    The pixel tiler's 100 pixels and channels are drawn once per run, by `init`, and kept in
+    the agent state, so runs vmapped over keys each draw their own.
+
+    Example:
+      >>> import jax
+      >>> from curio import envs
+      >>> env, agent = envs.Pen(), SurpriseAgent(AgentConfig())
+      >>> s = env.reset(jax.random.PRNGKey(0))
+      >>> a = agent.init(s.obs, jax.random.PRNGKey(1))
+      >>> a, command, info = jax.jit(agent.step)(a, s.obs, jax.random.PRNGKey(2))
+      >>> command.shape, info.z.shape
+      ((2,), (2,))
+
     Args:
       config: AgentConfig.
-      key: draws the pixel tiler's 100 pixels and channels, once.
     """
 
-    def __init__(self, config: AgentConfig, key):
+    def __init__(self, config: AgentConfig):
         self.config = c = config
         self.trace_tiler = tiles.UniformTiler(0.0, 1.0, c.trace_tiles)
-        self.pixel_tiler = tiles.PixelTiler.create(
-            key, num_pixels=c.pixels, num_tiles=c.pixel_tiles, tile_width=c.pixel_tile_width
-        )
+        # the sizes of the pixel tiler; its pixels are drawn by `init`
+        self._pixel_shape = (c.pixels * c.pixel_tiles, c.pixels)
         common = dict(alpha=c.alpha, beta=c.beta, lam=c.lam)
         spec = horde.HordeSpec(
             signals=SIGNALS,
             policies=("rotate", "forward"),
             features={
                 "trace": (self.trace_tiler.num_features, self.trace_tiler.num_active),
-                "pixels": (self.pixel_tiler.num_features, self.pixel_tiler.num_active),
+                "pixels": self._pixel_shape,
             },
             questions=(
                 horde.Question(
@@ -158,6 +176,8 @@ class SurpriseAgent:
                 ),
             ),
             surprise_decay=c.surprise_decay,
+            surprise_eps=c.surprise_eps,
+            progress_decay=c.progress_decay,
             surprise_on_policy=c.on_policy_surprise,
             unsigned_surprise=c.unsigned_surprise,
         )
@@ -170,18 +190,30 @@ class SurpriseAgent:
         # Drive Direct [left, right] of forward, reverse, stop, rotate cw, rotate ccw
         self.wheels = jnp.array([[d, d], [-d, -d], [0.0, 0.0], [t, -t], [-t, t]], jnp.float32)
 
-    def _features(self, trace, obs):
+    def _features(self, pixel_tiler, trace, obs):
         c = self.config
         current = jnp.asarray(obs["current"], jnp.float32)
         level = tiles.normalize(-current, low=0.0, high=c.current_scale)
         trace = tiles.decaying_trace(trace, level, decay=c.current_trace_decay)
-        x = {"trace": self.trace_tiler(trace), "pixels": self.pixel_tiler(obs["image"])}
+        x = {"trace": self.trace_tiler(trace), "pixels": pixel_tiler(obs["image"])}
         bump = jnp.any(jnp.asarray(obs["bump"])).astype(jnp.float32)
         return trace, x, jnp.stack([current, jnp.float32(1.0), bump])
 
-    def init(self, obs, *, curious: bool = False) -> AgentState:
-        """The agent before its first action, having seen `obs`."""
+    def init(self, obs, key, *, curious: bool = False) -> AgentState:
+        """The agent before its first action, having seen `obs`; `key` draws its pixels."""
+        c = self.config
+        image_shape = jnp.shape(obs["image"])
+        pixel_tiler = tiles.PixelTiler.create(
+            key,
+            height=image_shape[0],
+            width=image_shape[1],
+            num_channels=image_shape[2] if len(image_shape) == 3 else 1,
+            num_pixels=c.pixels,
+            num_tiles=c.pixel_tiles,
+            tile_width=c.pixel_tile_width,
+        )
         trace, x, signals = self._features(
+            pixel_tiler,
             tiles.normalize(
                 -jnp.asarray(obs["current"], jnp.float32), low=0.0, high=self.config.current_scale
             ),
@@ -189,6 +221,7 @@ class SurpriseAgent:
         )
         return AgentState(
             horde=self.horde.init(),
+            pixels=pixel_tiler,
             x=x,
             signals=signals,
             trace=trace,
@@ -211,7 +244,7 @@ class SurpriseAgent:
           (new state, Drive Direct command [left, right] m/s, AgentInfo).
         """
         c = self.config
-        trace, x, signals = self._features(state.trace, obs)
+        trace, x, signals = self._features(state.pixels, state.trace, obs)
         hs, hinfo = self.horde.update(
             state.horde,
             x=state.x,
@@ -250,6 +283,7 @@ class SurpriseAgent:
         out = jax.tree.map(lambda a, b: jnp.where(mode, a, b), cout, nout)
         new = AgentState(
             horde=hs,
+            pixels=state.pixels,
             x=x,
             signals=signals,
             trace=trace,

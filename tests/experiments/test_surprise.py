@@ -154,3 +154,52 @@ def test_the_payload_surprises_the_rotation_gvf_and_not_the_forward_one(tmp_path
     curious_steps = metrics["steps_to_relearn"]["per_seed"]
     plain_steps = metrics["steps_to_relearn_nonreactive"]["per_seed"]
     assert all(c < p for c, p in zip(curious_steps, plain_steps, strict=True))
+
+
+def test_a_used_directory_is_not_overwritten_by_mistake(tiny_run, tmp_path):
+    config, _, _ = tiny_run
+    out = tmp_path / "used"
+    surprise.run(config, out, seeds=1, stop_after_chunks=1, progress=False)
+    before = sorted(p.name for p in (out / "chunks").iterdir())
+    with pytest.raises(ValueError, match="already holds a run"):
+        surprise.run(config, out, seeds=1, progress=False)
+    assert sorted(p.name for p in (out / "chunks").iterdir()) == before  # nothing lost
+    assert surprise.run(config, out, seeds=1, overwrite=True, progress=False) is not None
+
+
+def test_resume_after_dying_between_a_chunk_and_its_checkpoint(tiny_run, tmp_path):
+    import shutil
+
+    config, whole, _ = tiny_run
+    out = tmp_path / "crashed"
+    surprise.run(config, out, seeds=2, stop_after_chunks=3, progress=False)
+    # as if the process died after writing chunk 2's file but before its checkpoint
+    shutil.rmtree(out / "checkpoints" / "2")
+    surprise.run(config, out, seeds=2, resume=True, progress=False)
+    a, b = np.load(whole / "timeseries.npz"), np.load(out / "timeseries.npz")
+    for key in a:
+        np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+
+
+def test_agent_step_is_one_jitted_function_on_a_create_observation():
+    import jax
+
+    from curio import envs
+    from curio.experiments.surprise_agent import AgentConfig, SurpriseAgent
+    from tests.helpers import assert_compiles_once
+
+    env, agent = envs.Pen(), SurpriseAgent(AgentConfig())
+    state = env.reset(jax.random.PRNGKey(0))
+    a = agent.init(state.obs, jax.random.PRNGKey(1))
+    step = jax.jit(agent.step)
+    a2, command, info = step(a, state.obs, jax.random.PRNGKey(2))
+    assert command.shape == (2,) and info.z.shape == (2,) and int(info.policy) == -1
+    # each run draws its own pixels
+    other = agent.init(state.obs, jax.random.PRNGKey(5))
+    assert not np.array_equal(a.pixels.rows, other.pixels.rows)
+    next_obs = env.step(state, command).obs
+    assert_compiles_once(
+        step,
+        ((a2, next_obs, jax.random.PRNGKey(3)), {}),
+        ((other, state.obs, jax.random.PRNGKey(4)), {}),
+    )
