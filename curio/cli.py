@@ -14,7 +14,7 @@ def _demo(args: argparse.Namespace) -> int:
 
 
 def _surprise(args: argparse.Namespace) -> int:
-    from curio.experiments import surprise
+    from curio.experiments import surprise, surprise_metrics
 
     try:
         config = surprise.load_config(args.config)
@@ -38,15 +38,7 @@ def _surprise(args: argparse.Namespace) -> int:
     except ValueError as err:
         print(f"curio surprise: {err}", file=sys.stderr)
         return 2
-    for key in (
-        "rotation_z_peak_after_payload",
-        "forward_z_peak_after_payload",
-        "rotation_policy_fraction_before_payload",
-        "rotation_policy_fraction_surprised",
-        "rotation_policy_fraction_after_relearning",
-        "steps_to_relearn",
-        "steps_to_relearn_nonreactive",
-    ):
+    for key in surprise_metrics.REQUIRED_METRICS:
         m = metrics[key]
         print(f"  {key:<42} {m['mean']:10.3f} ± {m['std']:.3f}")
     print(

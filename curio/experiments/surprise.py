@@ -24,6 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from curio.experiments import surprise_metrics as sm
 from curio.experiments.surprise_agent import AgentConfig, SurpriseAgent
 
 __all__ = ["RunConfig", "SurpriseConfig", "load_config", "run"]
@@ -171,8 +172,6 @@ def load_config(path: str | pathlib.Path) -> SurpriseConfig:
 
 # --- the run ------------------------------------------------------------------------------------
 
-_SERIES = ("z", "rupee", "policy", "action", "payload", "bump")
-
 
 def _make(config: SurpriseConfig):
     """The world, the agent, and the jitted init and chunk functions for a config."""
@@ -261,7 +260,6 @@ def run(
     Returns:
       The metrics dict, or None when stopped early.
     """
-    from curio.experiments import surprise_metrics as sm
     from curio.experiments.checkpoint import Checkpointer
 
     if seeds < 1:
@@ -310,7 +308,7 @@ def run(
                 return None
             start, end = chunks[index]
             carry, series = chunk_all(carry, start, end - start, keys, control)
-            arrays = {name: np.asarray(v) for name, v in zip(_SERIES, series, strict=True)}
+            arrays = {name: np.asarray(v) for name, v in zip(sm.RUN_KEYS, series, strict=True)}
             tmp = out / "chunks" / f".chunk_{index:05d}.npz"
             np.savez(tmp, **arrays)
             tmp.rename(out / "chunks" / f"chunk_{index:05d}.npz")  # whole, or not there
@@ -320,7 +318,7 @@ def run(
 
     parts = [np.load(out / "chunks" / f"chunk_{i:05d}.npz") for i in range(len(chunks))]
     ts = {}
-    for name in _SERIES:
+    for name in sm.RUN_KEYS:
         whole = np.concatenate([p[name] for p in parts], axis=2)  # [seeds, 2, T, ...]
         ts[name], ts[f"{name}_control"] = whole[:, 0], whole[:, 1]
     np.savez_compressed(out / "timeseries.npz", **ts)

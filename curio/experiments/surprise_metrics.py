@@ -52,6 +52,8 @@ __all__ = [
     "POLICY_FORWARD",
     "POLICY_NONREACTIVE",
     "POLICY_ROTATE",
+    "REQUIRED_METRICS",
+    "RUN_KEYS",
     "TIMESERIES_KEYS",
     "Schedule",
     "compute_metrics",
@@ -66,8 +68,18 @@ POLICY_NONREACTIVE, POLICY_ROTATE, POLICY_FORWARD = -1, 0, 1
 ACTION_ROTATE_CCW = 4
 NUM_ACTIONS = 5
 
-_RUN_KEYS = ("z", "rupee", "policy", "action", "payload", "bump")
-TIMESERIES_KEYS = _RUN_KEYS + tuple(f"{key}_control" for key in _RUN_KEYS)
+RUN_KEYS = ("z", "rupee", "policy", "action", "payload", "bump")  # one run's series
+TIMESERIES_KEYS = RUN_KEYS + tuple(f"{key}_control" for key in RUN_KEYS)
+# the metrics the experiment reports (compute_metrics returns these and a few more)
+REQUIRED_METRICS = (
+    "rotation_z_peak_after_payload",
+    "forward_z_peak_after_payload",
+    "rotation_policy_fraction_before_payload",
+    "rotation_policy_fraction_surprised",
+    "rotation_policy_fraction_after_relearning",
+    "steps_to_relearn",
+    "steps_to_relearn_nonreactive",
+)
 _PER_GVF = ("z", "rupee")  # keys with a trailing GVF axis of size 2
 
 _SEGMENTS = ("before_payload", "surprised", "after_relearning")

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from curio.experiments import surprise
+from curio.experiments import surprise_metrics as sm
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 TINY = """
@@ -101,7 +102,8 @@ def test_outputs_are_written(tiny_run):
         "rotation_policy_fraction_after_relearning",
         "steps_to_relearn",
         "steps_to_relearn_nonreactive",
-    }
+    }  # the issue's keys, spelled out
+    assert set(saved) >= set(sm.REQUIRED_METRICS)
     assert len(saved["steps_to_relearn"]["per_seed"]) == 2
     assert (out / "config.toml").read_text() == TINY
 
