@@ -39,6 +39,8 @@ SWEEP = [(1600, 100, m) for m in (10, 100, 1000, 10000)] + [
     (6065, 457, m) for m in (100, 1000, 6000)
 ]
 LAM, GAMMA, POOL = 0.9, 0.95, 8
+# the per-step numbers every GVF of every path is updated with, so all time the same problem
+_TRANSITION = dict(cumulant=1.0, gamma=GAMMA, gamma_next=GAMMA, rho=1.0, lam=LAM)
 
 
 def machine() -> str:
@@ -89,16 +91,7 @@ def bench_numpy_reference(n, m, gvfs, steps, warmup):
         x, x_next = dense[t % POOL], dense[(t + 1) % POOL]
         for i in range(gvfs):
             states[i], _ = gtd_update(
-                states[i],
-                x=x,
-                x_next=x_next,
-                cumulant=1.0,
-                gamma=GAMMA,
-                gamma_next=GAMMA,
-                rho=1.0,
-                alpha=alpha,
-                beta=beta,
-                lam=LAM,
+                states[i], x=x, x_next=x_next, alpha=alpha, beta=beta, **_TRANSITION
             )
 
     return _time(step, steps, warmup), 3 * n * 8
@@ -129,18 +122,7 @@ def bench_jax_dense_vmap(n, m, gvfs, steps, warmup):
     alpha, beta = 0.05 / m, 0.0005 / m
 
     def one(s, x, x_next):
-        return gtd.update(
-            s,
-            x=x,
-            x_next=x_next,
-            cumulant=1.0,
-            gamma=GAMMA,
-            gamma_next=GAMMA,
-            rho=1.0,
-            alpha=alpha,
-            beta=beta,
-            lam=LAM,
-        )
+        return gtd.update(s, x=x, x_next=x_next, alpha=alpha, beta=beta, **_TRANSITION)
 
     f = jax.jit(jax.vmap(one, in_axes=(0, None, None)), donate_argnums=0)
     state = jax.vmap(lambda _: gtd.init(n))(jnp.arange(gvfs))
