@@ -237,6 +237,13 @@ class SurpriseAgent:
             curious_mode=jnp.asarray(curious),
         )
 
+    def not_taken(self, state: AgentState) -> AgentState:
+        """The state after a step whose chosen action was not carried out (a robot's watchdog
+        held the wheels): μ becomes NaN, so the next step learns nothing from that transition
+        and cuts every trace, as `curio replay` does with such a cycle. Shapes and dtypes stay.
+        """
+        return state._replace(mu=jnp.full_like(state.mu, jnp.nan))
+
     def step(self, state: AgentState, obs, key) -> tuple[AgentState, jax.Array, AgentInfo]:
         """Learn from the transition ending in `obs`, then choose the next command.
 

@@ -358,6 +358,7 @@ def run(
             model=the_model,
             stream_ids=stream_ids,
             checkpointer=ckpt,
+            not_taken=agent.not_taken,
         )
         loop.wait_ready(rc.startup_timeout_s)
         obs, _, _ = loop.observation()

@@ -15,7 +15,15 @@ once, from its own thread, and holds the wheels stopped while any of these lasts
   dropped; it latches until fresh frames come back (each such stop counts in `stale_stops`);
 - `overrun_limit` overruns in a row, or the loop not starting a cycle for that many periods
   (a loop stuck in a call);
+- the newest camera frame is older than `camera_stale_s` (1 s): the camera died or was
+  unplugged, and the agent would go on driving on a frozen image; released when frames come
+  back;
 - an exception in the loop, SIGINT or SIGTERM, and the shutdown itself.
+
+A cycle whose command the watchdog held was not carried out: the wheels stood still, not what
+the agent chose. `Loop(not_taken=fn)` tells the agent so before its next step (the surprise
+agent then learns nothing from that transition and cuts its traces, as `curio replay` does
+with such a cycle).
 
 The shutdown after any of them runs in a fixed order: stop the wheels, flush the log, write a
 checkpoint of the agent state, close the link (Passive; a Create 2 also gets Stop).
@@ -65,6 +73,8 @@ class RobotConfig:
         0 for only the one at the end.
       checkpoint_keep: how many checkpoints to keep.
       startup_timeout_s: how long to wait for the first sensor and camera frames.
+      camera_stale_s: a camera frame older than this stops the wheels, s (a webcam gives a
+        frame every 33 ms; 1 s is 30 missed frames).
       image_height, image_width: the camera frames handed to the agent (seed A: 120 × 160).
       seed: the run's key: the agent's pixels and its behaviours' draws.
     """
@@ -79,6 +89,7 @@ class RobotConfig:
     checkpoint_every_s: float = 300.0
     checkpoint_keep: int = 2
     startup_timeout_s: float = 20.0
+    camera_stale_s: float = 1.0
     image_height: int = 120
     image_width: int = 160
     seed: int = 0
@@ -96,6 +107,7 @@ ROBOT_RANGES: dict[str, tuple] = {
     "checkpoint_every_s": (0.0, None),
     "checkpoint_keep": (1, 1000),
     "startup_timeout_s": (0.1, 600.0),
+    "camera_stale_s": (0.05, 600.0),
     "image_height": (1, 4096),
     "image_width": (1, 4096),
     "seed": (0, 2**31 - 1),
@@ -154,13 +166,18 @@ class Schedule:
         return deadline, False
 
 
+# s between the watchdog's looks at the camera: its limit is a second, and a look may copy a frame
+_CAMERA_LOOK = 0.05
+
+
 class Watchdog:
     """Stops the wheels from its own thread when sensor data goes stale or the loop stalls.
 
     `check(now)` is one look (tests call it with a fake clock); `start()` runs it every
     `poll` s on a thread. Holds have reasons; the wheels stay stopped while any is held.
-    `"stale"` and `"loop"` are released by the watchdog itself when fresh sensor frames come
-    back and the loop beats again; `"overrun"` by the loop's next cycle on time; the others
+    `"stale"`, `"camera"` and `"loop"` are released by the watchdog itself when fresh sensor
+    frames, fresh camera frames and the loop's beats come back; `"overrun"` by the loop's next
+    cycle on time; the others
     (`"exception"`, `"signal"`, `"shutdown"`) never.
 
     Args:
@@ -171,6 +188,8 @@ class Watchdog:
       poll: s between looks, for `start()`.
       restop_interval: s between repeated stops while held.
       clock: `time.monotonic` or a fake.
+      camera: optional, has `latest() -> Frame | None`; its frames are watched too.
+      camera_stale_s: camera frames older than this, s, are stale.
     """
 
     def __init__(
@@ -178,6 +197,8 @@ class Watchdog:
         link,
         *,
         period: float,
+        camera=None,
+        camera_stale_s: float = 1.0,
         stale_cycles: int = 3,
         overrun_limit: int = 3,
         poll: float = 0.002,
@@ -185,6 +206,9 @@ class Watchdog:
         clock: Callable[[], float] = time.monotonic,
     ):
         self.link = link
+        self.camera = camera
+        self.camera_limit = camera_stale_s
+        self._camera_looked = -np.inf
         self.limit = stale_cycles * period
         self.loop_limit = overrun_limit * period
         self.poll = poll
@@ -235,7 +259,8 @@ class Watchdog:
             return True
 
     def check(self, now: float | None = None) -> None:
-        """One look at the sensor data's age, the loop's heartbeat and the signal flag."""
+        """One look at the sensor and camera data's age, the loop's heartbeat and the signal
+        flag."""
         now = self.clock() if now is None else now
         if self.signalled is not None:
             self.hold("signal", now)
@@ -244,6 +269,13 @@ class Watchdog:
             self.hold("stale", now)
         elif "stale" in self.reasons:
             self.release("stale")
+        if self.camera is not None and now - self._camera_looked >= _CAMERA_LOOK:
+            self._camera_looked = now
+            image = self.camera.latest()
+            if image is None or now - image.t > self.camera_limit:
+                self.hold("camera", now)
+            elif "camera" in self.reasons:
+                self.release("camera")
         beat = self._beat
         if "shutdown" in self.reasons:
             pass  # the loop has ended: no heartbeat to watch
@@ -368,6 +400,9 @@ class Loop:
         (`curio.experiments.checkpoint.Checkpointer`); the state is saved as a dict of its
         non-empty leaves by position.
       trainer: optional `fn(queue)` run on its own thread (see the module docstring).
+      not_taken: optional `(state) -> state`, applied after a cycle whose command the watchdog
+        held, so the next step knows the action it chose was not carried out (it must keep
+        every shape and dtype; `SurpriseAgent.not_taken`).
       observe: `(values, model) -> dict` of sensor observations, default `oi.observation`.
       safety: `(values) -> dict(wheel_drop, cliff, oi_mode)`, default `oi.safety`.
       packet_name: `(id, model) -> str`, default `oi.packet(id, model).name`.
@@ -389,6 +424,7 @@ class Loop:
         checkpointer=None,
         trainer: Callable | None = None,
         trainer_queue: int = 64,
+        not_taken: Callable | None = None,
         observe: Callable | None = None,
         safety: Callable | None = None,
         packet_name: Callable | None = None,
@@ -411,9 +447,12 @@ class Loop:
         self.observe, self.safety = observe, safety
         self.clock, self.sleep = clock, sleep
         self.err = err if err is not None else sys.stderr
+        self.not_taken = not_taken
         self.watchdog = Watchdog(
             link,
             period=config.period,
+            camera=camera,
+            camera_stale_s=config.camera_stale_s,
             stale_cycles=config.watchdog_cycles,
             overrun_limit=config.overrun_limit,
             poll=config.watchdog_poll,
@@ -599,6 +638,8 @@ class Loop:
                 f"cycle {self.cycle}: the agent's command [{left}, {right}] m/s is not finite"
             )
         sent = self.watchdog.drive(left, right)
+        if not sent and self.not_taken is not None:
+            self.state = self.not_taken(self.state)
         safety = self.safety(sensors.values)
         mode = safety["oi_mode"]
         dropped = self._mode in ("safe", "full") and mode == "passive"
