@@ -1,5 +1,34 @@
-"""Test-wide JAX settings: implicit rank promotion is a bug, so it raises."""
+"""Test-wide JAX settings.
+
+Implicit rank promotion is a bug, so it raises.
+
+Every run of an experiment builds new jitted closures, so the suite compiles the same XLA
+programs many times over. A persistent compilation cache in a fresh directory for this session
+(removed at exit, so no run sees another's entries) loads an identical program instead of
+compiling it again; the environment passes it on to the processes the tests start (`curio
+robot` and its fake Create). Set CURIO_TEST_JAX_CACHE=0 to compile everything afresh.
+
+A program loaded from the cache still counts as a compilation for tests.helpers.count_compiles
+(JAX reports the same backend-compile event for a load), so "compiles once" tests are as strict.
+"""
+
+import atexit
+import os
+import shutil
+import tempfile
 
 import jax
 
 jax.config.update("jax_numpy_rank_promotion", "raise")
+
+if os.environ.get("CURIO_TEST_JAX_CACHE", "1") != "0":
+    _cache_dir = tempfile.mkdtemp(prefix="curio-test-jax-cache-")
+    atexit.register(shutil.rmtree, _cache_dir, ignore_errors=True)
+    _settings = {
+        "jax_compilation_cache_dir": _cache_dir,
+        "jax_persistent_cache_min_compile_time_secs": 0.0,  # every program, however quick
+        "jax_persistent_cache_min_entry_size_bytes": 0,
+    }
+    for _name, _value in _settings.items():
+        jax.config.update(_name, _value)
+        os.environ[_name.upper()] = str(_value)  # for child processes' JAX
