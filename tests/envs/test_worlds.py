@@ -35,6 +35,10 @@ def drive(env, state, commands):
 
 
 _drive_pen = jax.jit(lambda s, c: drive(PEN, s, c))
+# a world (hashed by identity) and its commands as arguments: one compile per world and command
+# count (a new closure over the commands would be a new program for every call)
+_drive = jax.jit(drive, static_argnums=0)
+PEN2 = envs.Pen(camera=SMALL, body=envs.CREATE2)
 
 
 # --- API ------------------------------------------------------------------------------------------
@@ -81,8 +85,8 @@ def test_brax_training_wrappers():
     assert state.obs["image"].shape == (3, 24, 32, 3)
     np.testing.assert_array_equal(state.done, 1.0)  # the episode wrapper ended the episodes
     state = step(state, action)  # ... and the auto-reset put every robot back at its start
-    first = jax.vmap(PEN.reset)(keys).pipeline_state.pose
-    moved = jax.vmap(lambda ps: PEN.step(PEN.reset(ps), jnp.array([0.3, 0.3])))
+    first = jax.jit(jax.vmap(PEN.reset))(keys).pipeline_state.pose
+    moved = jax.jit(jax.vmap(lambda ps: PEN.step(PEN.reset(ps), jnp.array([0.3, 0.3]))))
     np.testing.assert_allclose(
         state.pipeline_state.pose, moved(keys).pipeline_state.pose, atol=1e-5
     )
@@ -184,7 +188,7 @@ def test_wall_sensor_sees_a_wall_on_the_right():
 
 def mean_current(env, commands, payload):
     s = env.with_payload(facing_wall_state(env, x=1.2, y=0.9, theta=0.0), payload)
-    states = jax.jit(lambda s: drive(env, s, commands))(s)
+    states = _drive(env, s, commands)
     return float(jnp.mean(states.obs["current"])), states
 
 
@@ -301,7 +305,7 @@ def test_create2_body_turns_faster_on_its_shorter_wheel_base():
     for body in (envs.CREATE, envs.CREATE2):
         env = envs.Pen(camera=SMALL, body=body)
         s = facing_wall_state(env, x=1.2, y=0.9, theta=0.0)
-        states = jax.jit(lambda s, env=env: drive(env, s, spin))(s)
+        states = _drive(env, s, spin)
         turned[body.name] = float(jnp.sum(states.obs["angle"]))
     np.testing.assert_allclose(turned["create"], 10 * 0.4 / 0.258 * 0.03, rtol=1e-5)
     np.testing.assert_allclose(turned["create2"], 10 * 0.4 / 0.235 * 0.03, rtol=1e-5)
@@ -333,8 +337,8 @@ def test_bump_comes_from_the_wall_that_stopped_the_robot():
 def test_no_wall_penetration_in_the_rooms_and_with_a_create2(seed):
     key = jax.random.PRNGKey(seed)
     commands = jax.random.uniform(key, (400, 2), minval=-0.2, maxval=0.5)
-    for env in (ROOMS, envs.Pen(camera=SMALL, body=envs.CREATE2)):
-        states = jax.jit(lambda s, env=env: drive(env, s, commands))(env.reset(key))
+    for env in (ROOMS, PEN2):
+        states = _drive(env, env.reset(key), commands)
         poses = states.pipeline_state.pose
         clearance = jax.vmap(lambda p, env=env: nearest_wall(p[:2], env._walls.segments).distance)(
             poses
