@@ -126,9 +126,10 @@ def test_a_resumed_run_ends_as_an_uninterrupted_one(tiny_run, tmp_path):
 def test_resume_refuses_a_different_config(tiny_run, tmp_path):
     config, _, _ = tiny_run
     out = tmp_path / "other"
-    surprise.run(config, out, seeds=1, stop_after_chunks=1, progress=False)
+    # two seeds, as tiny_run, so its compiled programs serve; resuming with one is refused
+    surprise.run(config, out, seeds=2, stop_after_chunks=1, progress=False)
     with pytest.raises(ValueError, match="same config and seeds"):
-        surprise.run(config, out, seeds=2, resume=True, progress=False)
+        surprise.run(config, out, seeds=1, resume=True, progress=False)
     with pytest.raises(ValueError, match="nothing to resume"):
         surprise.run(config, tmp_path / "empty", seeds=1, resume=True, progress=False)
 
@@ -161,12 +162,12 @@ def test_the_payload_surprises_the_rotation_gvf_and_not_the_forward_one(tmp_path
 def test_a_used_directory_is_not_overwritten_by_mistake(tiny_run, tmp_path):
     config, _, _ = tiny_run
     out = tmp_path / "used"
-    surprise.run(config, out, seeds=1, stop_after_chunks=1, progress=False)
+    surprise.run(config, out, seeds=2, stop_after_chunks=1, progress=False)  # as tiny_run
     before = sorted(p.name for p in (out / "chunks").iterdir())
     with pytest.raises(ValueError, match="already holds a run"):
-        surprise.run(config, out, seeds=1, progress=False)
+        surprise.run(config, out, seeds=2, progress=False)
     assert sorted(p.name for p in (out / "chunks").iterdir()) == before  # nothing lost
-    assert surprise.run(config, out, seeds=1, overwrite=True, progress=False) is not None
+    assert surprise.run(config, out, seeds=2, overwrite=True, progress=False) is not None
 
 
 def test_resume_after_dying_between_a_chunk_and_its_checkpoint(tiny_run, tmp_path):
