@@ -138,8 +138,11 @@ def test_no_wall_penetration(seed, bias):
     assert np.all(inside)
 
 
+_reset = jax.jit(lambda env, key: env.reset(key), static_argnums=0)
+
+
 def facing_wall_state(env, *, x, y, theta):
-    s = env.reset(KEY)
+    s = _reset(env, KEY)
     return s.replace(pipeline_state=s.pipeline_state.replace(pose=jnp.array([x, y, theta])))
 
 
@@ -219,7 +222,7 @@ def test_charge_falls_and_voltage_follows():
 def test_a_nearer_wall_is_taller_in_the_image():
     env = envs.Pen()  # the paper's 120×160 camera
     width = env.layout.size[0]
-    step = jax.jit(env.step)
+    step, render = jax.jit(env.step), jax.jit(cam.render, static_argnums=0)
     # the same view with no wall in sight: only the floor and the ceiling
     far = cam.WallSet(
         segments=jnp.array([[-50.0, -50.0, -50.0, -49.0]]),
@@ -231,7 +234,7 @@ def test_a_nearer_wall_is_taller_in_the_image():
         s = facing_wall_state(env, x=width - distance, y=0.9, theta=0.0)
         s = step(s, jnp.zeros(2))
         image = np.asarray(s.obs["image"]).astype(int)
-        empty = np.asarray(cam.render(env.camera, s.pipeline_state.pose, far)).astype(int)
+        empty = np.asarray(render(env.camera, s.pipeline_state.pose, far)).astype(int)
         centre = env.camera.width // 2
         return int(np.sum(np.any(image[:, centre] != empty[:, centre], axis=-1)))
 
