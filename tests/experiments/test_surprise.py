@@ -192,7 +192,7 @@ def test_agent_step_is_one_jitted_function_on_a_create_observation():
     from tests.helpers import assert_compiles_once
 
     env, agent = envs.Pen(), SurpriseAgent(AgentConfig())
-    state = env.reset(jax.random.PRNGKey(0))
+    state = jax.jit(env.reset)(jax.random.PRNGKey(0))  # the world jitted, not op by op
     a = agent.init(state.obs, jax.random.PRNGKey(1))
     step = jax.jit(agent.step)
     a2, command, info = step(a, state.obs, jax.random.PRNGKey(2))
@@ -200,7 +200,7 @@ def test_agent_step_is_one_jitted_function_on_a_create_observation():
     # each run draws its own pixels
     other = agent.init(state.obs, jax.random.PRNGKey(5))
     assert not np.array_equal(a.pixels.rows, other.pixels.rows)
-    next_obs = env.step(state, command).obs
+    next_obs = jax.jit(env.step)(state, command).obs
     assert_compiles_once(
         step,
         ((a2, next_obs, jax.random.PRNGKey(3)), {}),
