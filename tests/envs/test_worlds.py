@@ -350,18 +350,18 @@ def test_no_wall_penetration_in_the_rooms_and_with_a_create2(seed):
 
 
 def test_payload_on_a_wrapped_batch_survives_auto_reset():
+    # the wrappers, episode length and batch of test_brax_training_wrappers: the same programs
     env = training.AutoResetWrapper(
-        training.VmapWrapper(training.EpisodeWrapper(PEN, episode_length=3, action_repeat=1))
+        training.VmapWrapper(training.EpisodeWrapper(PEN, episode_length=5, action_repeat=1))
     )
-    state = jax.jit(env.reset)(jax.random.split(KEY, 2))
+    state = jax.jit(env.reset)(jax.random.split(KEY, 3))
     state = PEN.with_payload(state, 2.3)
     step = jax.jit(env.step)
-    for _ in range(4):  # past an episode end and its reset
-        state = step(state, jnp.zeros((2, 2)))
-    np.testing.assert_allclose(state.pipeline_state.payload, [2.3, 2.3])
-    np.testing.assert_array_equal(
-        PEN.with_payload(state, jnp.array([0.0, 1.0])).pipeline_state.payload, [0.0, 1.0]
-    )
+    for _ in range(6):  # past an episode end and its reset
+        state = step(state, jnp.zeros((3, 2)))
+    np.testing.assert_allclose(state.pipeline_state.payload, [2.3, 2.3, 2.3])
+    kg = jnp.array([0.0, 1.0, 2.3])
+    np.testing.assert_array_equal(PEN.with_payload(state, kg).pipeline_state.payload, kg)
 
 
 def test_noise_comes_from_the_worlds_key():
