@@ -120,7 +120,8 @@ def _scale(values) -> float:
 
 
 def assert_matches_reference(stream, dtype, rtol, atol):
-    states, infos = scan_fast(FAST.init(dtype), _typed(stream, dtype))
+    # fetched once: indexing device arrays step by step would dispatch thousands of slices
+    states, infos = jax.device_get(scan_fast(FAST.init(dtype), _typed(stream, dtype)))
     ref_states = horde_init(SPEC)
     for t in range(T):
         step = jax.tree.map(lambda v, t=t: v[t], stream)

@@ -123,7 +123,8 @@ def _scale(values) -> float:
 
 
 def assert_matches_reference(stream, dtype, rtol, atol):
-    states, infos = run_core(stream, dtype)
+    # fetched once: indexing device arrays step by step would dispatch thousands of slices
+    states, infos = jax.device_get(run_core(stream, dtype))
     for t, (ref_states, ref) in enumerate(run_reference(stream)):
         for name in ("delta", "z", "rupee", "mspbe", "prediction", "rho"):
             got = np.asarray(getattr(infos, name)[t])
