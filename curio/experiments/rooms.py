@@ -4,12 +4,14 @@ Phases, each a jitted `lax.scan` over worlds batched with `vmap`:
 
 1. **Demonstrations.** A scripted explorer drives like a person told to see as much as possible:
    along the corridor, into each room and out again, then the other side, door after door. It
-   steers with the paper's four actions (raise or lower one wheel's speed by a step). Its
+   steers with the paper's four actions (raise or lower one wheel's speed by a step), and it
+   corrects its heading only once an error is plain and then finishes the correction, so that
+   what it does can mostly be told from what the camera and the wheel speeds show. Its
    transitions (and any tele-operation `.npz` files named in the config) fill the
    15,000-memory replay.
 2. **Pre-training.** The curiosity module (autoencoder + forward model) on the demonstrations'
    frames, with a held-out test split (Fig. 5); the Q-network imitates the demonstrator to the
-   paper's one-hot targets for 2,000 updates of 32 (Fig. 4).
+   paper's one-hot targets, `imitation_updates` minibatches of 32 (Fig. 4).
 3. **Curiosity.** Q-learning on the intrinsic reward, on-line, with a 128-memory replay, from the
    imitation (`imitation_curiosity`, the paper's), from scratch (`curiosity`), and from the
    imitation with dream roll-outs (`dream`). Figs. 6 and 7.
@@ -51,6 +53,7 @@ __all__ = [
     "RoomsConfig",
     "WorldConfig",
     "demonstrator_action",
+    "demonstrator_start",
     "load_config",
     "load_demonstrations",
     "run",
@@ -105,7 +108,7 @@ class DemoConfig:
     worlds: int = 16
     seconds: float = 120.0
     cruise_speed: float = 0.3
-    turn_speed: float = 0.2
+    turn_speed: float = 0.1
     files: tuple[str, ...] = ()
 
 
@@ -117,8 +120,8 @@ class PretrainConfig:
       memories: the replay's size (15,000).
       batch: minibatch size (32).
       imitation_updates: imitation updates of a minibatch each (the paper's 2,000 "epochs" of
-        32 read as 2,000 updates agree with the demonstrator on 81 % of held-out states;
-        16,000 on 90.5 %).
+        32 read as 2,000 updates agree with the demonstrator on 91-92 % of held-out states;
+        8,000 on 94-95 %, and more do no better).
       model_updates: autoencoder + forward-model updates (the paper's 1,600 epochs).
       test_fraction: fraction of the demonstrator worlds held out as the test set.
       test_every: updates between test-loss evaluations.
@@ -126,7 +129,7 @@ class PretrainConfig:
 
     memories: int = 15000
     batch: int = 32
-    imitation_updates: int = 16000
+    imitation_updates: int = 8000
     model_updates: int = 1600
     test_fraction: float = 0.125
     test_every: int = 50
@@ -324,8 +327,14 @@ def _waypoints() -> np.ndarray:
 
 
 WAYPOINTS = _waypoints()
+_DOORS = np.array([0, 7, 14], np.int32)  # the waypoints where each door's round starts
 _REACHED = 0.15  # m: a waypoint this close is reached
-_PATIENCE = 120  # decisions at one waypoint before the demonstrator gives up on it
+_PATIENCE = 400  # decisions at one waypoint (48 s) before the demonstrator gives up on it
+# heading errors (deg) where it starts and stops a correction: spin on the spot beyond
+# _SPIN_ON and until below _SPIN_OFF (the wheels' slow-down turns it the rest of the way);
+# steer, the outer wheel two steps faster, beyond _STEER_ON and until below _STEER_OFF
+_SPIN_ON, _SPIN_OFF = 20.0, 10.0
+_STEER_ON, _STEER_OFF = 8.0, 2.0
 
 
 class DemoState(NamedTuple):
@@ -333,6 +342,16 @@ class DemoState(NamedTuple):
 
     waypoint: jax.Array  # index into WAYPOINTS, int32 []
     patience: jax.Array  # decisions spent on it, int32 []
+    mode: jax.Array  # the correction under way, int32 []: 0 none, ±1 steering, ±2 spinning
+    #                  (+ towards the left, counter-clockwise)
+
+
+def demonstrator_start(pose: jax.Array) -> DemoState:
+    """The plan from `pose` [..., 3]: the door round nearest along the corridor, no correction."""
+    doors_x = jnp.asarray(WAYPOINTS[_DOORS, 0]).reshape((1,) * (pose.ndim - 1) + (-1,))
+    nearest = jnp.argmin(jnp.abs(pose[..., :1] - doors_x), axis=-1)
+    zeros = jnp.zeros(pose.shape[:-1], jnp.int32)
+    return DemoState(waypoint=jnp.asarray(_DOORS)[nearest], patience=zeros, mode=zeros)
 
 
 def demonstrator_action(
@@ -341,24 +360,31 @@ def demonstrator_action(
     plan: DemoState,
     *,
     cruise_speed: float = 0.3,
-    turn_speed: float = 0.15,
+    turn_speed: float = 0.1,
     speed_step: float = 0.05,
     max_speed: float = 0.5,
 ) -> tuple[jax.Array, DemoState]:
     """The scripted explorer's action: head for the next waypoint with the four actions.
 
-    The target wheel speeds are a turn on the spot (±`turn_speed`) while the waypoint is more
-    than 20° off the heading, else `cruise_speed` (slower near the waypoint) with a steering
-    difference proportional to the heading error, rounded to even multiples of the step; the
-    action is the one that moves the wheel farther from its target towards it (the left wheel
-    if equally far). At the target it cycles (left up, right up, left down, right down), so
-    both wheels average half a step above their targets and it drives straight. Even targets
-    make this easy to imitate from the speeds: an odd level is one step past the target.
+    It drives like a person who corrects a heading error once it is plain and then finishes
+    the correction, rather than reacting to every degree (the heading error θₑ is the
+    waypoint's bearing minus the heading):
+
+    - spin on the spot (±`turn_speed`) once |θₑ| > 20°, and keep spinning while |θₑ| > 10°
+      (the wheels need several decisions to slow down, turning it the rest of the way);
+    - else steer, the outer wheel two steps above `cruise_speed`, once |θₑ| > 8°, and keep
+      steering while |θₑ| > 2° on the same side;
+    - else drive straight at `cruise_speed`.
+
+    The action moves the wheel farther from its target speed towards it (the left wheel if
+    equally far). Targets are even multiples of the step; at its target it cycles (left up,
+    right up, left down, right down), so both wheels average half a step above their
+    targets and it drives straight, and an odd level says which way the next action goes.
 
     Args:
       pose: [x, y, θ].
       speeds: the current [left, right] m/s.
-      plan: which waypoint, and for how long.
+      plan: which waypoint, for how long, and the correction under way.
       cruise_speed, turn_speed: its speeds, m/s.
       speed_step, max_speed: the action set's.
 
@@ -369,25 +395,33 @@ def demonstrator_action(
     target = wps[plan.waypoint]
     dist = jnp.linalg.norm(target - pose[:2])
     reached = (dist < _REACHED) | (plan.patience >= _PATIENCE)
-    plan = DemoState(
-        waypoint=jnp.where(reached, (plan.waypoint + 1) % wps.shape[0], plan.waypoint),
-        patience=jnp.where(reached, 0, plan.patience + 1).astype(jnp.int32),
-    )
-    target = wps[plan.waypoint]
-    d = target - pose[:2]
+    waypoint = jnp.where(reached, (plan.waypoint + 1) % wps.shape[0], plan.waypoint)
+    d = wps[waypoint] - pose[:2]
     bearing = jnp.arctan2(d[1], d[0]) - pose[2]
-    err = jnp.arctan2(jnp.sin(bearing), jnp.cos(bearing))
-    turning = jnp.abs(err) > np.deg2rad(20.0)
-    spin = jnp.sign(err) * turn_speed
-    v = jnp.minimum(cruise_speed, 0.5 * jnp.linalg.norm(d) + 0.1)
-    w = jnp.clip(0.4 * err, -0.1, 0.1)
-    left = jnp.where(turning, -spin, v - w)
-    right = jnp.where(turning, spin, v + w)
-    # targets on even multiples of the step: at a target it steps one wheel up, to an odd
-    # level, and straight back down, so an odd level says which way the next action goes
+    err = jnp.degrees(jnp.arctan2(jnp.sin(bearing), jnp.cos(bearing)))
+    side = jnp.where(err >= 0, 1, -1).astype(jnp.int32)
+    same_side = jnp.sign(plan.mode) == side
+    spin = (jnp.abs(err) > _SPIN_ON) | (
+        same_side & (jnp.abs(plan.mode) == 2) & (jnp.abs(err) > _SPIN_OFF)
+    )
+    steer = ~spin & (
+        (jnp.abs(err) > _STEER_ON) | (same_side & (plan.mode != 0) & (jnp.abs(err) > _STEER_OFF))
+    )
+    mode = jnp.where(spin, 2 * side, jnp.where(steer, side, 0)).astype(jnp.int32)
+    plan = DemoState(
+        waypoint=waypoint,
+        patience=jnp.where(reached, 0, plan.patience + 1).astype(jnp.int32),
+        mode=mode,
+    )
+    # targets in steps, on even multiples of the step: at a target it steps one wheel up, to
+    # an odd level, and straight back down, so an odd level says which way the next action goes
     limit = 2 * jnp.floor(max_speed / (2 * speed_step) + 1e-6)
-    goal = 2 * jnp.round(jnp.stack([left, right]) / (2 * speed_step))
-    goal = jnp.clip(goal, -limit, limit)
+    cruise = 2 * jnp.round(cruise_speed / (2 * speed_step))
+    turn = 2 * jnp.round(turn_speed / (2 * speed_step))
+    outer = jnp.where(steer, 2.0, 0.0)
+    left = jnp.where(spin, -side * turn, cruise + jnp.where(side < 0, outer, 0.0))
+    right = jnp.where(spin, side * turn, cruise + jnp.where(side > 0, outer, 0.0))
+    goal = jnp.clip(jnp.stack([left, right]), -limit, limit)
     gap = goal - jnp.round(speeds / speed_step)
     wheel = jnp.where(jnp.abs(gap[1]) > jnp.abs(gap[0]), 1, 0)
     g = gap[wheel]
@@ -630,6 +664,31 @@ class _Phases:
         self._imitation = self._imitation_updates
         self._curious = {}
         self._eval = {}
+        self._q_eval = None
+
+    @property
+    def held_out_worlds(self) -> int:
+        """How many demonstrator worlds are held out: `test_fraction` of them, at least one."""
+        worlds, fraction = self.config.demo.worlds, self.config.pretrain.test_fraction
+        if worlds < 2 or fraction <= 0:
+            return 0
+        return min(max(round(worlds * fraction), 1), worlds - 1)
+
+    def split_demo(self, demo: replay.Batch) -> tuple[replay.Batch | None, replay.Batch]:
+        """Demonstrations of [W, T, ...] as (the held-out worlds, the others), each [N, ...]."""
+        n = self.held_out_worlds
+        test = _flat(jax.tree.map(lambda x: x[:n], demo)) if n else None
+        return test, _flat(jax.tree.map(lambda x: x[n:], demo))
+
+    def agreement(self, q_params, batch: replay.Batch) -> float:
+        """The fraction of `batch`'s states where argmaxₐ Q(s, a) is the demonstrated action."""
+        if self._q_eval is None:
+            self._q_eval = jax.jit(self.learner.q_values)
+        hits = []
+        for s in range(0, len(batch.action), 1024):
+            q = self._q_eval(q_params, batch.image[s : s + 1024], batch.speeds[s : s + 1024])
+            hits.append(np.asarray(jnp.argmax(q, -1) == batch.action[s : s + 1024]))
+        return float(np.mean(np.concatenate(hits)))
 
     # one decision of one world: the new speeds, then `action_repeat` world steps
     def _act(self, env, state, speeds, action):
@@ -653,12 +712,9 @@ class _Phases:
     def _collect_demo(self, key, decisions: int):
         """The demonstrator in `demo.worlds` worlds from random poses: Batch of [W, T, ...]."""
         worlds = self.config.demo.worlds
-        k_reset, k_plan = jax.random.split(key)
+        k_reset, _ = jax.random.split(key)
         states = jax.vmap(self.env_random.reset)(jax.random.split(k_reset, worlds))
-        plan = DemoState(
-            waypoint=jax.random.randint(k_plan, (worlds,), 0, len(WAYPOINTS)),
-            patience=jnp.zeros((worlds,), jnp.int32),
-        )
+        plan = demonstrator_start(states.pipeline_state.pose)
         speeds = jnp.zeros((worlds, 2), jnp.float32)
 
         def body(carry, _):
@@ -764,10 +820,7 @@ class _Phases:
             keys = jax.random.split(jax.random.fold_in(key, 0), ev.runs)
             states = jax.vmap(env.reset)(keys)
             speeds = jnp.zeros((ev.runs, 2), jnp.float32)
-            plan = DemoState(
-                waypoint=jnp.zeros((ev.runs,), jnp.int32),
-                patience=jnp.zeros((ev.runs,), jnp.int32),
-            )
+            plan = demonstrator_start(states.pipeline_state.pose)
 
             def body(carry, t):
                 states, speeds, plan = carry
@@ -812,6 +865,11 @@ def _window_mean(x: np.ndarray, window: int = 100) -> np.ndarray:
     if n == 0:
         return np.array([x.mean()]) if len(x) else x
     return x[: n * window].reshape(n, window).mean(axis=1)
+
+
+def _flat(batch):
+    """[W, T, ...] → [W·T, ...]."""
+    return jax.tree.map(lambda x: x.reshape(-1, *x.shape[2:]), batch)
 
 
 def _concat(parts):
@@ -875,17 +933,7 @@ def run(
     t0 = time.perf_counter()
     demo_steps = w.decisions(config.demo.seconds)
     demo, demo_entered = ph._demo(k_demo, demo_steps)
-    n_test = round(config.demo.worlds * pc.test_fraction) if config.demo.worlds > 1 else 0
-    n_test = min(
-        max(n_test, 1 if pc.test_fraction > 0 and config.demo.worlds > 1 else 0),
-        config.demo.worlds - 1,
-    )
-
-    def flat(b):
-        return jax.tree.map(lambda x: x.reshape(-1, *x.shape[2:]), b)
-
-    test = flat(jax.tree.map(lambda x: x[:n_test], demo)) if n_test else None
-    train = flat(jax.tree.map(lambda x: x[n_test:], demo))
+    test, train = ph.split_demo(demo)
     if files:
         train = _concat([train, *files])
     memory = replay.add(replay.init(pc.memories), train)
@@ -930,20 +978,10 @@ def run(
     state, imit_loss = ph._imitation(state, memory, k_imit, pc.imitation_updates)
     imit_loss = np.asarray(imit_loss)
     timings["pretrain_imitation"] = time.perf_counter() - t0
-    q_eval = jax.jit(learner.q_values)
-
-    def agree(q_params, batch):
-        if batch is None:
-            return float("nan")
-        hits = []
-        for s in range(0, len(batch.action), 1024):
-            q = q_eval(q_params, batch.image[s : s + 1024], batch.speeds[s : s + 1024])
-            hits.append(np.asarray(jnp.argmax(q, -1) == batch.action[s : s + 1024]))
-        return float(np.mean(np.concatenate(hits)))
-
+    n_test = ph.held_out_worlds
     agreement = {
-        "test": agree(state.q, test),
-        "train": agree(state.q, flat(jax.tree.map(lambda x: x[n_test:][:, :200], demo))),
+        "test": ph.agreement(state.q, test) if test is not None else float("nan"),
+        "train": ph.agreement(state.q, _flat(jax.tree.map(lambda x: x[n_test:][:, :200], demo))),
     }
     _log(
         progress,

@@ -5,6 +5,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -61,7 +62,7 @@ def _write(tmp_path, text, name="c.toml"):
 def test_the_shipped_config_loads_with_the_papers_numbers():
     config = rooms.load_config(CONFIG)
     assert config.pretrain.memories == 15000 and config.pretrain.batch == 32
-    assert config.pretrain.imitation_updates == 16000 and config.curiosity.memories == 128
+    assert config.pretrain.imitation_updates == 8000 and config.curiosity.memories == 128
     assert config.learner.code_size == 32 and config.evaluation.runs == 16
     assert config.dream_learner().dream_horizon > 0 and config.dream_learner().members >= 2
     assert set(config.evaluation.policies) == set(rooms.POLICIES)
@@ -157,36 +158,87 @@ def test_z_test():
         rooms.z_test(0, 0, 0.5)
 
 
-def _imitation_agreement(worlds, seconds, updates):
+def test_the_demonstrator_finishes_a_correction_it_started():
+    # waypoint 0 is (2, 0) and the robot at (1, 0): a heading of −θₑ is a heading error of θₑ
+    def mode(err_degrees, current):
+        pose = jnp.array([1.0, 0.0, -np.deg2rad(err_degrees)], jnp.float32)
+        plan = rooms.DemoState(waypoint=jnp.int32(0), patience=jnp.int32(0), mode=current)
+        _, plan = rooms.demonstrator_action(pose, jnp.array([0.3, 0.3]), plan)
+        return int(plan.mode)
+
+    # between 2° and 8° it goes on with what it is doing: steering on, straight straight
+    assert [mode(5.0, m) for m in (0, 1, -1, 2)] == [0, 1, 0, 1]
+    assert mode(-5.0, -1) == -1 and mode(1.0, 1) == 0
+    assert mode(12.0, 0) == 1 and mode(-12.0, 0) == -1
+    # spinning beyond 20° and on down to 10°, steering below
+    assert mode(25.0, 0) == 2 and mode(-25.0, 1) == -2
+    assert mode(15.0, 2) == 2 and mode(15.0, 0) == 1 and mode(5.0, 2) == 1
+
+
+def test_the_demonstrator_starts_at_the_nearest_door_and_never_gives_up():
+    poses = jnp.array([[0.5, 0.0, 0.0], [5.0, 0.3, 2.0], [11.5, -0.2, -1.0]], jnp.float32)
+    assert rooms.demonstrator_start(poses).waypoint.tolist() == [0, 7, 14]
+    config = rooms._with_world_speeds(rooms.RoomsConfig(learner=LearnerConfig(code_size=8)))
+    phases = rooms._Phases(config)
+    env = phases.env_random
+
+    @jax.jit
+    def drive(key):
+        states = jax.vmap(env.reset)(jax.random.split(key, 6))
+        plan = rooms.demonstrator_start(states.pipeline_state.pose)
+
+        def body(carry, _):
+            states, speeds, plan = carry
+            a, plan = jax.vmap(phases._demo_action)(states.pipeline_state.pose, speeds, plan)
+            states, speeds = jax.vmap(lambda s, v, x: phases._act(env, s, v, x))(states, speeds, a)
+            return (states, speeds, plan), (states.obs["bump"].any(-1), plan.patience)
+
+        carry = (states, jnp.zeros((6, 2)), plan)
+        (states, _, _), (bump, patience) = jax.lax.scan(body, carry, None, length=1000)
+        return states.pipeline_state.rooms_entered, bump, patience
+
+    entered, bump, patience = drive(jax.random.PRNGKey(5))
+    # 120 s from random poses in the corridor: no wall touched, every waypoint reached
+    assert not np.any(bump) and np.max(patience) < rooms._PATIENCE
+    assert np.sum(entered, axis=-1).min() >= 3
+
+
+def _imitation_agreement(seed, updates, *, worlds=None, seconds=None):
+    """Held-out agreement of imitation at the shipped config's sizes (or smaller ones).
+
+    The demonstrations' key, the Q-network's initialisation and the minibatches come from
+    `seed`. As in `rooms.run`: `test_fraction` of the worlds held out, the rest in a replay of
+    `memories`, `updates` minibatches of `batch`. Returns (agreement, the majority action's
+    share of the held-out states).
+    """
+    shipped = rooms.load_config(CONFIG)
+    demo = dataclasses.replace(
+        shipped.demo, worlds=worlds or shipped.demo.worlds, seconds=seconds or shipped.demo.seconds
+    )
     config = rooms._with_world_speeds(
-        rooms.RoomsConfig(
-            demo=rooms.DemoConfig(worlds=worlds, seconds=seconds),
-            learner=LearnerConfig(code_size=8),
-        )
+        dataclasses.replace(shipped, demo=demo, learner=LearnerConfig(code_size=8))
     )
     phases = rooms._Phases(config)
-    demo, _ = phases._demo(jax.random.PRNGKey(0), config.world.decisions(seconds))
-
-    def flat(b):
-        return jax.tree.map(lambda x: x.reshape(-1, *x.shape[2:]), b)
-
-    held_out = flat(jax.tree.map(lambda x: x[:2], demo))  # two worlds never trained on
-    memory = replay.add(replay.init(20000), flat(jax.tree.map(lambda x: x[2:], demo)))
-    state = phases.learner.init(jax.random.PRNGKey(1))
-    state, _ = phases._imitation(state, memory, jax.random.PRNGKey(2), updates)
-    q = phases.learner.q_values(state.q, held_out.image, held_out.speeds)
+    k_demo, k_init, k_imit = jax.random.split(jax.random.PRNGKey(seed), 3)
+    batch, _ = phases._demo(k_demo, config.world.decisions(demo.seconds))
+    held_out, train = phases.split_demo(batch)
+    memory = replay.add(replay.init(config.pretrain.memories), train)
+    state = phases.learner.init(k_init)
+    state, _ = phases._imitation(state, memory, k_imit, updates)
     majority = np.bincount(np.asarray(held_out.action)).max() / len(held_out.action)
-    return float(jnp.mean(jnp.argmax(q, -1) == held_out.action)), majority
+    return phases.agreement(state.q, held_out), majority
 
 
 def test_imitation_learns_the_demonstrator_short():
-    agreement, majority = _imitation_agreement(worlds=5, seconds=18.0, updates=200)
-    assert agreement > majority + 0.1
+    agreement, majority = _imitation_agreement(0, 300, worlds=6, seconds=24.0)
+    assert agreement > majority + 0.25  # 0.68 and 0.63 for seeds 0 and 1; 0.32 untrained
 
 
 @pytest.mark.skipif(not os.environ.get("CURIO_SLOW"), reason="set CURIO_SLOW=1 (minutes)")
-def test_imitation_agrees_with_the_demonstrator_on_90_percent_of_held_out_states():
-    agreement, _ = _imitation_agreement(worlds=16, seconds=120.0, updates=16000)  # the config's
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_imitation_agrees_with_the_demonstrator_on_90_percent_of_held_out_states(seed):
+    updates = rooms.load_config(CONFIG).pretrain.imitation_updates
+    agreement, _ = _imitation_agreement(seed, updates)
     assert agreement >= 0.9
 
 
