@@ -10,6 +10,7 @@ one `lax.scan`, checkpointed between chunks and resumed with the same result.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import itertools
 import json
 import pathlib
@@ -148,8 +149,10 @@ def load_config(path: str | pathlib.Path) -> SurpriseConfig:
 # --- the run ------------------------------------------------------------------------------------
 
 
+@functools.lru_cache(maxsize=4)
 def _make(config: SurpriseConfig):
-    """The world, the agent, and the jitted init and chunk functions for a config."""
+    """The world, the agent, and the jitted init and chunk functions for a config (kept for
+    the next run of the same config in this process: a resume does not trace them again)."""
     from curio import envs
 
     rc = config.run
@@ -321,7 +324,11 @@ def _pack(carry) -> dict[str, jax.Array]:
 def _unpack(packed: dict[str, jax.Array], like):
     """The carry of `like`'s structure with the leaves of `packed` (empty ones from `like`)."""
     leaves, treedef = jax.tree.flatten(like)
-    leaves = [packed.get(f"{i:04d}", leaf) for i, leaf in enumerate(leaves)]
+    # as fresh arrays: restored ones come back committed to a device, and a carry that is
+    # committed where a fresh one is not compiles the chunk program again
+    leaves = [
+        jnp.asarray(np.asarray(packed.get(f"{i:04d}", leaf))) for i, leaf in enumerate(leaves)
+    ]
     return jax.tree.unflatten(treedef, leaves)
 
 
