@@ -125,6 +125,15 @@ class PretrainConfig:
       model_updates: autoencoder + forward-model updates (the paper's 1,600 epochs).
       test_fraction: fraction of the demonstrator worlds held out as the test set.
       test_every: updates between test-loss evaluations.
+      dagger_rounds: rounds of DAgger after the imitation updates (curio's addition, 0: off).
+        In a round the imitation policy drives `demo.worlds` worlds from random poses for
+        `dagger_seconds`, ε-greedy with `dagger_epsilon`, the demonstrator labels every state
+        it visits with its own action, and `dagger_updates` imitation updates follow on
+        minibatches drawn half from the demonstrations, half from the labelled states (a
+        second ring of `memories`).
+      dagger_seconds: simulated seconds of each round.
+      dagger_updates: imitation updates after each round.
+      dagger_epsilon: ε of the imitation policy while it drives in a round.
     """
 
     memories: int = 15000
@@ -133,6 +142,10 @@ class PretrainConfig:
     model_updates: int = 1600
     test_fraction: float = 0.125
     test_every: int = 50
+    dagger_rounds: int = 0
+    dagger_seconds: float = 30.0
+    dagger_updates: int = 2000
+    dagger_epsilon: float = 0.05
 
 
 @dataclasses.dataclass(frozen=True)
@@ -224,6 +237,10 @@ _RANGES: dict[str, dict[str, tuple]] = {
         "model_updates": (0, None),
         "test_fraction": (0.0, 0.9),
         "test_every": (1, None),
+        "dagger_rounds": (0, 100),
+        "dagger_seconds": (0.0, None),
+        "dagger_updates": (0, None),
+        "dagger_epsilon": (0.0, 1.0),
     },
     "curiosity": {
         "updates": (1, None),
@@ -660,6 +677,17 @@ class _Phases:
         self._imitation_step = jax.jit(
             lambda st, mem, k: self.learner.imitation_step(st, replay.sample(k, mem, bs))
         )
+        half = bs - bs // 2
+        self._dagger_step = jax.jit(
+            lambda st, mem, labelled, k: self.learner.imitation_step(
+                st,
+                _join(
+                    replay.sample(jax.random.fold_in(k, 0), mem, half),
+                    replay.sample(jax.random.fold_in(k, 1), labelled, bs - half),
+                ),
+            )
+        )
+        self._relabel = jax.jit(self._collect_relabelled, static_argnums=2)
         self._model_chunk = self._model_updates
         self._imitation = self._imitation_updates
         self._curious = {}
@@ -735,6 +763,58 @@ class _Phases:
         _, (batch, entered) = jax.lax.scan(body, (states, speeds, plan), None, length=decisions)
         swap = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), batch)
         return swap, entered[-1]
+
+    def _collect_relabelled(self, q_params, key, decisions: int):
+        """A DAgger round's data: the Q-policy drives, the demonstrator labels what it sees.
+
+        `demo.worlds` worlds from random poses; at each decision the imitation policy acts
+        (ε-greedy with `dagger_epsilon`) while the demonstrator's plan follows the poses the
+        policy reaches and names the action it would take there.
+
+        Returns:
+          (Batch [W·T, ...] whose `action` is the demonstrator's label and whose next frame
+          and speeds follow the action taken, the actions taken int32 [W·T]).
+
+        References:
+          Ross, Gordon & Bagnell, "A Reduction of Imitation Learning and Structured
+          Prediction to No-Regret Online Learning", 2011 (DAgger, with β = 0 after the
+          first round).
+        """
+        worlds, eps = self.config.demo.worlds, self.config.pretrain.dagger_epsilon
+        env = self.env_random
+        k_reset, k_act = jax.random.split(key)
+        states = jax.vmap(env.reset)(jax.random.split(k_reset, worlds))
+        plan = demonstrator_start(states.pipeline_state.pose)
+        speeds = jnp.zeros((worlds, 2), jnp.float32)
+
+        def body(carry, t):
+            states, speeds, plan = carry
+            label, plan = jax.vmap(self._demo_action)(states.pipeline_state.pose, speeds, plan)
+            q = self.learner.q_values(q_params, states.obs["image"], speeds)
+            a = dqn.epsilon_greedy(jax.random.fold_in(k_act, t), q, eps)
+            new_states, new_speeds = jax.vmap(lambda s, v, x: self._act(env, s, v, x))(
+                states, speeds, a
+            )
+            out = replay.Batch(
+                image=states.obs["image"],
+                speeds=speeds,
+                action=label,
+                next_image=new_states.obs["image"],
+                next_speeds=new_speeds,
+            )
+            return (new_states, new_speeds, plan), (out, a)
+
+        carry = (states, speeds, plan)
+        _, (batch, taken) = jax.lax.scan(body, carry, jnp.arange(decisions))
+        swap = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), (batch, taken))
+        return _flat(swap[0]), swap[1].reshape(-1)
+
+    def _dagger_updates(self, state: LearnerState, memory, labelled, key, steps: int):
+        losses = []
+        for k in jax.random.split(key, steps):
+            state, loss = self._dagger_step(state, memory, labelled, k)
+            losses.append(loss)
+        return state, jnp.stack(losses) if losses else jnp.zeros(0)
 
     # Training steps run as a Python loop of jitted steps, not inside `lax.scan`: XLA on CPU
     # runs these convolutions several times slower inside a loop (measured: 154 ms against 22 ms
@@ -872,6 +952,11 @@ def _flat(batch):
     return jax.tree.map(lambda x: x.reshape(-1, *x.shape[2:]), batch)
 
 
+def _join(a, b):
+    """Two batches as one, a's then b's."""
+    return jax.tree.map(lambda x, y: jnp.concatenate([x, y]), a, b)
+
+
 def _concat(parts):
     return jax.tree.map(lambda *xs: np.concatenate([np.asarray(x) for x in xs]), *parts)
 
@@ -976,16 +1061,35 @@ def run(
     )
     t0 = time.perf_counter()
     state, imit_loss = ph._imitation(state, memory, k_imit, pc.imitation_updates)
-    imit_loss = np.asarray(imit_loss)
+    imit_loss = [np.asarray(imit_loss)]
+    labelled = replay.init(pc.memories) if pc.dagger_rounds else None
+    on_policy: list[float] = []
+    dagger_keys = jax.random.split(jax.random.fold_in(k_imit, 1), max(pc.dagger_rounds, 1))
+    for r in range(pc.dagger_rounds):
+        k_drive, k_updates = jax.random.split(dagger_keys[r])
+        batch, taken = ph._relabel(state.q, k_drive, w.decisions(pc.dagger_seconds))
+        on_policy.append(float(jnp.mean(taken == batch.action)))
+        labelled = replay.add(labelled, batch)
+        state, loss = ph._dagger_updates(state, memory, labelled, k_updates, pc.dagger_updates)
+        imit_loss.append(np.asarray(loss))
+        _log(
+            progress,
+            f"DAgger round {r + 1}: the imitation policy agreed with the demonstrator on "
+            f"{on_policy[-1]:.3f} of the states it drove to; {pc.dagger_updates} updates",
+        )
+    imit_loss = np.concatenate(imit_loss)
     timings["pretrain_imitation"] = time.perf_counter() - t0
     n_test = ph.held_out_worlds
     agreement = {
+        "on_policy": on_policy,
         "test": ph.agreement(state.q, test) if test is not None else float("nan"),
         "train": ph.agreement(state.q, _flat(jax.tree.map(lambda x: x[n_test:][:, :200], demo))),
     }
     _log(
         progress,
-        f"imitation: {pc.imitation_updates} updates, agreement with the demonstrator "
+        f"imitation: {pc.imitation_updates} updates"
+        + (f" and {pc.dagger_rounds} DAgger rounds" if pc.dagger_rounds else "")
+        + ", agreement with the demonstrator "
         f"{agreement['test']:.3f} on held-out states; "
         f"{timings['pretrain_imitation']:.1f} s",
     )
@@ -1112,6 +1216,7 @@ def _metrics(
         "imitation_loss": last(imit_loss),
         "imitation_agreement_test": agreement["test"],
         "imitation_agreement_train": agreement["train"],
+        "dagger_on_policy_agreement": agreement["on_policy"],
         "ae_train_loss": last(ae_train),
         "ae_test_loss": float(ae_test[-1]) if ae_test else float("nan"),
         "fm_train_loss": last(fm_train),

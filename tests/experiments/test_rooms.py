@@ -34,6 +34,9 @@ imitation_updates = 10
 model_updates = 10
 test_every = 5
 test_fraction = 0.25
+dagger_rounds = 1
+dagger_seconds = 0.6
+dagger_updates = 3
 [curiosity]
 updates = 8
 worlds = 2
@@ -203,6 +206,37 @@ def test_the_demonstrator_starts_at_the_nearest_door_and_never_gives_up():
     assert np.sum(entered, axis=-1).min() >= 3
 
 
+def test_dagger_labels_the_states_the_policy_drives_to_with_the_demonstrators_actions():
+    config = rooms._with_world_speeds(
+        rooms.RoomsConfig(
+            demo=rooms.DemoConfig(worlds=2),
+            pretrain=rooms.PretrainConfig(dagger_epsilon=0.5),
+            learner=LearnerConfig(code_size=8),
+        )
+    )
+    phases = rooms._Phases(config)
+    key = jax.random.PRNGKey(3)
+    batch, taken = phases._relabel(phases.learner.init(jax.random.PRNGKey(0)).q, key, 40)
+    assert batch.action.shape == taken.shape == (80,) and np.any(batch.action != taken)
+
+    # drive the same worlds with the actions taken: the demonstrator, following the poses,
+    # names the labels, and the frames are the ones it saw
+    env = phases.env_random
+    states = jax.vmap(env.reset)(jax.random.split(jax.random.split(key)[0], 2))
+    plan = rooms.demonstrator_start(states.pipeline_state.pose)
+    speeds = jnp.zeros((2, 2))
+    label = jax.jit(jax.vmap(phases._demo_action))
+    act = jax.jit(jax.vmap(lambda s, v, x: phases._act(env, s, v, x)))
+    labels, images = [], []
+    for t in range(40):
+        a, plan = label(states.pipeline_state.pose, speeds, plan)
+        labels.append(a)
+        images.append(states.obs["image"])
+        states, speeds = act(states, speeds, taken.reshape(2, 40)[:, t])
+    np.testing.assert_array_equal(batch.action.reshape(2, 40), np.stack(labels, axis=1))
+    np.testing.assert_array_equal(batch.image.reshape(2, 40, 64, 64, 1), np.stack(images, 1))
+
+
 def _imitation_agreement(seed, updates, *, worlds=None, seconds=None):
     """Held-out agreement of imitation at the shipped config's sizes (or smaller ones).
 
@@ -273,7 +307,9 @@ def test_end_to_end_on_a_tiny_config(tmp_path, capsys):
         assert (out / f"{name}.png").stat().st_size > 1000
     assert (out / "config.toml").read_text() == TINY
     curves = np.load(out / "curves.npz")
-    assert curves["imitation_loss"].shape == (10,) and curves["ae_train"].shape == (10,)
+    # 10 imitation updates, then one DAgger round of 3
+    assert curves["imitation_loss"].shape == (13,) and curves["ae_train"].shape == (10,)
+    assert len(metrics["final"]["dagger_on_policy_agreement"]) == 1
     assert curves["imitation_curiosity_q_loss"].shape == (8,)
 
     # the checkpoints restore identical models
