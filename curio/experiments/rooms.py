@@ -407,6 +407,13 @@ def demonstrator_action(
 
     Returns:
       (action int32 [], the new plan).
+
+    Note:
+      The paper's demonstrations came from four people driving the robot; this explorer, its
+      waypoints, speeds and thresholds are curio's. The hysteresis is there for imitation:
+      the Q-network sees the frame and the speeds, not the pose or the plan, and a target
+      that flipped on every degree of heading error could not be told from them
+      (docs/rooms.md, "Imitation").
     """
     wps = jnp.asarray(WAYPOINTS)
     target = wps[plan.waypoint]

@@ -1,6 +1,7 @@
 """Seed B's rooms experiment: config, demonstrations, the demonstrator, statistics, end to end.
 
-`CURIO_SLOW=1` adds the imitation check at full size (14,000 memories, 2,000 updates, ≥ 90%).
+`CURIO_SLOW=1` adds the imitation check at the shipped config's sizes (16 worlds of 120 s, 2
+held out, 14,000 memories, the config's updates), ≥ 90 % on each of three seeds.
 """
 
 from __future__ import annotations
@@ -273,6 +274,7 @@ def test_imitation_learns_the_demonstrator_short():
 def test_imitation_agrees_with_the_demonstrator_on_90_percent_of_held_out_states(seed):
     updates = rooms.load_config(CONFIG).pretrain.imitation_updates
     agreement, _ = _imitation_agreement(seed, updates)
+    print(f"seed {seed}, {updates} updates: held-out agreement {agreement:.4f}")  # -rA shows it
     assert agreement >= 0.9
 
 
