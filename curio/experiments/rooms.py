@@ -121,7 +121,7 @@ class PretrainConfig:
       batch: minibatch size (32).
       imitation_updates: imitation updates of a minibatch each (the paper's 2,000 "epochs" of
         32 read as 2,000 updates agree with the demonstrator on 91-92 % of held-out states;
-        8,000 on 94-95 %, and more do no better).
+        8,000 on 93-96 %, and more do no better).
       model_updates: autoencoder + forward-model updates (the paper's 1,600 epochs).
       test_fraction: fraction of the demonstrator worlds held out as the test set.
       test_every: updates between test-loss evaluations.
