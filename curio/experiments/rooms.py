@@ -744,32 +744,51 @@ class _Phases:
             max_speed=w.max_speed,
         )
 
-    def _collect_demo(self, key, decisions: int):
-        """The demonstrator in `demo.worlds` worlds from random poses: Batch of [W, T, ...]."""
+    def _drive(self, key, decisions: int, choose):
+        """`demo.worlds` worlds from random poses for `decisions` decisions, the demonstrator's
+        plan following the poses they reach.
+
+        Args:
+          key: the worlds' key (its first split) and the chooser's (its second).
+          choose: `(key, t, images, speeds, labels) -> actions taken` [W], where `labels` are
+            the demonstrator's actions at those states.
+
+        Returns:
+          (Batch of [W, T, ...] whose `action` is the demonstrator's label and whose next frame
+          and speeds follow the action taken, the actions taken [W, T], rooms entered [T, W, 6]).
+        """
         worlds = self.config.demo.worlds
-        k_reset, _ = jax.random.split(key)
-        states = jax.vmap(self.env_random.reset)(jax.random.split(k_reset, worlds))
+        env = self.env_random
+        k_reset, k_choose = jax.random.split(key)
+        states = jax.vmap(env.reset)(jax.random.split(k_reset, worlds))
         plan = demonstrator_start(states.pipeline_state.pose)
         speeds = jnp.zeros((worlds, 2), jnp.float32)
 
-        def body(carry, _):
+        def body(carry, t):
             states, speeds, plan = carry
-            a, plan = jax.vmap(self._demo_action)(states.pipeline_state.pose, speeds, plan)
-            new_states, new_speeds = jax.vmap(lambda s, v, x: self._act(self.env_random, s, v, x))(
+            label, plan = jax.vmap(self._demo_action)(states.pipeline_state.pose, speeds, plan)
+            a = choose(k_choose, t, states.obs["image"], speeds, label)
+            new_states, new_speeds = jax.vmap(lambda s, v, x: self._act(env, s, v, x))(
                 states, speeds, a
             )
             out = replay.Batch(
                 image=states.obs["image"],
                 speeds=speeds,
-                action=a,
+                action=label,
                 next_image=new_states.obs["image"],
                 next_speeds=new_speeds,
             )
-            return (new_states, new_speeds, plan), (out, new_states.pipeline_state.rooms_entered)
+            return (new_states, new_speeds, plan), (out, a, new_states.pipeline_state.rooms_entered)
 
-        _, (batch, entered) = jax.lax.scan(body, (states, speeds, plan), None, length=decisions)
-        swap = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), batch)
-        return swap, entered[-1]
+        carry = (states, speeds, plan)
+        _, (batch, taken, entered) = jax.lax.scan(body, carry, jnp.arange(decisions))
+        batch, taken = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), (batch, taken))
+        return batch, taken, entered
+
+    def _collect_demo(self, key, decisions: int):
+        """The demonstrator in `demo.worlds` worlds from random poses: Batch of [W, T, ...]."""
+        batch, _, entered = self._drive(key, decisions, lambda k, t, image, speeds, label: label)
+        return batch, entered[-1]
 
     def _collect_relabelled(self, q_params, key, decisions: int):
         """A DAgger round's data: the Q-policy drives, the demonstrator labels what it sees.
@@ -787,34 +806,14 @@ class _Phases:
           Prediction to No-Regret Online Learning", 2011 (DAgger, with β = 0 after the
           first round).
         """
-        worlds, eps = self.config.demo.worlds, self.config.pretrain.dagger_epsilon
-        env = self.env_random
-        k_reset, k_act = jax.random.split(key)
-        states = jax.vmap(env.reset)(jax.random.split(k_reset, worlds))
-        plan = demonstrator_start(states.pipeline_state.pose)
-        speeds = jnp.zeros((worlds, 2), jnp.float32)
+        eps = self.config.pretrain.dagger_epsilon
 
-        def body(carry, t):
-            states, speeds, plan = carry
-            label, plan = jax.vmap(self._demo_action)(states.pipeline_state.pose, speeds, plan)
-            q = self.learner.q_values(q_params, states.obs["image"], speeds)
-            a = dqn.epsilon_greedy(jax.random.fold_in(k_act, t), q, eps)
-            new_states, new_speeds = jax.vmap(lambda s, v, x: self._act(env, s, v, x))(
-                states, speeds, a
-            )
-            out = replay.Batch(
-                image=states.obs["image"],
-                speeds=speeds,
-                action=label,
-                next_image=new_states.obs["image"],
-                next_speeds=new_speeds,
-            )
-            return (new_states, new_speeds, plan), (out, a)
+        def choose(k, t, image, speeds, label):
+            q = self.learner.q_values(q_params, image, speeds)
+            return dqn.epsilon_greedy(jax.random.fold_in(k, t), q, eps)
 
-        carry = (states, speeds, plan)
-        _, (batch, taken) = jax.lax.scan(body, carry, jnp.arange(decisions))
-        swap = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), (batch, taken))
-        return _flat(swap[0]), swap[1].reshape(-1)
+        batch, taken, _ = self._drive(key, decisions, choose)
+        return _flat(batch), taken.reshape(-1)
 
     def _dagger_updates(self, state: LearnerState, memory, labelled, key, steps: int):
         losses = []
