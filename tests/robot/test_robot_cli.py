@@ -164,6 +164,16 @@ def test_end_to_end_on_the_fake_create_with_every_fault(tmp_path):
     assert np.any(sent != 0)
     assert (out / "checkpoints").is_dir() and any((out / "checkpoints").iterdir())
 
+    # the agent learned nothing from the cycles the watchdog held, as a replay skips them: the
+    # replayed δ is the logged δ, every fault notwithstanding
+    from curio.experiments import replay
+    from curio.experiments.surprise_agent import SurpriseAgent
+
+    tr = replay.load_transitions(out / "log")
+    assert tr.skipped >= int(got.records["stopped"][:-1].sum()) > 0
+    agent = SurpriseAgent(cli.parse_config(got.meta["config_text"]).agent)
+    assert replay.replay(tr, agent.horde, agent.pi).max_delta_error == 0.0
+
 
 def test_a_wheel_drop_on_the_fake_is_reported_as_a_drop_to_passive(tmp_path):
     out = tmp_path / "run"
