@@ -816,11 +816,7 @@ class _Phases:
         return _flat(batch), taken.reshape(-1)
 
     def _dagger_updates(self, state: LearnerState, memory, labelled, key, steps: int):
-        losses = []
-        for k in jax.random.split(key, steps):
-            state, loss = self._dagger_step(state, memory, labelled, k)
-            losses.append(loss)
-        return state, jnp.stack(losses) if losses else jnp.zeros(0)
+        return _updates(self._dagger_step, state, key, steps, memory, labelled)
 
     # Training steps run as a Python loop of jitted steps, not inside `lax.scan`: XLA on CPU
     # runs these convolutions several times slower inside a loop (measured: 154 ms against 22 ms
@@ -835,11 +831,7 @@ class _Phases:
         return state, (jnp.stack(ae), jnp.stack(fm))
 
     def _imitation_updates(self, state: LearnerState, memory, key, steps: int):
-        losses = []
-        for k in jax.random.split(key, steps):
-            state, loss = self._imitation_step(state, memory, k)
-            losses.append(loss)
-        return state, jnp.stack(losses) if losses else jnp.zeros(0)
+        return _updates(self._imitation_step, state, key, steps, memory)
 
     def curious_chunk(self, learner: Learner):
         """The curious phase's chunk for `learner`: a loop of one jitted decision each.
@@ -951,6 +943,16 @@ def _window_mean(x: np.ndarray, window: int = 100) -> np.ndarray:
     if n == 0:
         return np.array([x.mean()]) if len(x) else x
     return x[: n * window].reshape(n, window).mean(axis=1)
+
+
+def _updates(step, state, key, steps: int, *data):
+    """`steps` calls of the jitted `step(state, *data, key) -> (state, loss)`, a key each from
+    `key`: the final state and the losses [steps]."""
+    losses = []
+    for k in jax.random.split(key, steps):
+        state, loss = step(state, *data, k)
+        losses.append(loss)
+    return state, jnp.stack(losses) if losses else jnp.zeros(0)
 
 
 def _flat(batch):
