@@ -265,27 +265,24 @@ class Watchdog:
         if self.signalled is not None:
             self.hold("signal", now)
         frame = self.link.latest()
-        if frame is None or now - frame.t > self.limit:
-            self.hold("stale", now)
-        elif "stale" in self.reasons:
-            self.release("stale")
+        self._hold_while("stale", frame is None or now - frame.t > self.limit, now)
         if self.camera is not None and now - self._camera_looked >= _CAMERA_LOOK:
             self._camera_looked = now
             image = self.camera.latest()
-            if image is None or now - image.t > self.camera_limit:
-                self.hold("camera", now)
-            elif "camera" in self.reasons:
-                self.release("camera")
+            self._hold_while("camera", image is None or now - image.t > self.camera_limit, now)
         beat = self._beat
-        if "shutdown" in self.reasons:
-            pass  # the loop has ended: no heartbeat to watch
-        elif beat is not None and now - beat > self.loop_limit:
-            self.hold("loop", now)
-        elif "loop" in self.reasons:
-            self.release("loop")
+        if "shutdown" not in self.reasons:  # after it, the loop has ended: no heartbeat to watch
+            self._hold_while("loop", beat is not None and now - beat > self.loop_limit, now)
         with self.lock:
             if self.reasons and now - self._last_stop >= self.restop_interval:
                 self._stop_wheels(now)
+
+    def _hold_while(self, reason: str, held: bool, now: float) -> None:
+        """Hold for `reason` while `held` is true; release it once it is not."""
+        if held:
+            self.hold(reason, now)
+        elif reason in self.reasons:
+            self.release(reason)
 
     def _stop_wheels(self, now: float) -> None:
         self._last_stop = now
