@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from curio.core import behavior, horde
+from curio.core import behavior, horde, horde_scan
 from curio.core.fast_horde import FastHorde
 
 __all__ = [
@@ -201,7 +201,8 @@ def replay(
     state=None,
     chunk: int = 8192,
     keep_delta: bool = True,
-    unroll: int = 1,
+    unroll: int | None = None,
+    exact: bool = False,
     progress=None,
 ) -> ReplayResult:
     """Rerun a horde over the transitions with one jitted `lax.scan` per chunk.
@@ -214,8 +215,13 @@ def replay(
         robot's agent starts).
       chunk: transitions per scan call (bounds the outputs held in memory).
       keep_delta: return δ per step ([steps, M]); leave off for large hordes.
-      unroll: steps per iteration of the compiled loop (`lax.scan`'s unroll): a small horde's
-        step is a few microseconds, as long as the loop's own overhead.
+      unroll: steps per iteration of the compiled loop (`lax.scan`'s unroll); by default 4 for
+        a `Horde` replayed with `horde_scan` (its packed vectors then alternate between two
+        buffers instead of being copied each step) and 1 otherwise.
+      exact: replay a `Horde` with `Horde.update` itself, step by step, so that δ is the very
+        number the robot computed (max_delta_error 0 on a robot's own log). By default a `Horde`
+        is replayed with `horde_scan.scan`, the same arithmetic in about a third of the XLA
+        operations, equal to it to floating-point rounding.
       progress: optional callable(done, total) after each chunk.
 
     Returns:
@@ -238,8 +244,27 @@ def replay(
         raise ValueError("replay needs at least 2 cycles")
     chunk = max(1, min(chunk, steps))
     pi = jnp.asarray(pi, jnp.float32)
+    packed = isinstance(h, horde.Horde) and not exact
+    if unroll is None:
+        unroll = 4 if packed else 1
+    if packed:
+        for g in h.groups:  # the packed scan's scatter trusts its indices
+            bad = (tr.x[g.name] < 0) | (tr.x[g.name] >= g.num_features)
+            if bad.any():
+                row = int(np.argmax(bad.any(axis=1)))
+                raise ValueError(
+                    f"the log's x/{g.name} row {row} holds an index outside [0, {g.num_features}):"
+                    f" {tr.x[g.name][row][bad[row]][:5].tolist()}"
+                )
 
     def inputs(lo, hi):  # all but the span's last step, and that step
+        if packed:  # the rows lo..hi once: transition t goes from row t to row t + 1
+            return dict(
+                x={g: jnp.asarray(tr.x[g][lo : hi + 1]) for g in h.spec.features},
+                signals=jnp.asarray(signals[lo : hi + 1]),
+                action=jnp.asarray(tr.action[lo:hi]),
+                mu=jnp.asarray(tr.mu[lo:hi]),
+            )
         both = span(lo, hi)
         return jax.tree.map(lambda v: v[:-1], both), jax.tree.map(lambda v: v[-1], both)
 
@@ -259,11 +284,20 @@ def replay(
 
     @functools.partial(jax.jit, compiler_options=options)
     def run(state, xs):
-        def step(s, i):
-            s, info = h.update(s, pi=pi, **i)
-            return s, info.delta if keep_delta else None
+        if packed:
+            stream, xs = _split_last(xs)
+            if stream is None:
+                deltas = jnp.zeros((0, h.num_gvfs)) if keep_delta else None
+            else:
+                state, deltas = horde_scan.scan(h, state, stream, pi, unroll=unroll)
+                deltas = deltas if keep_delta else None
+        else:
 
-        state, deltas = jax.lax.scan(step, state, xs[0])
+            def step(s, i):
+                s, info = h.update(s, pi=pi, **i)
+                return s, info.delta if keep_delta else None
+
+            state, deltas = jax.lax.scan(step, state, xs[0], unroll=unroll)
         # the span's last step outside the loop, for its full report: the loop keeps only δ,
         # so XLA drops the rest of HordeInfo from the loop's body
         state, last = h.update(state, pi=pi, **xs[1])
@@ -304,6 +338,28 @@ def replay(
         max_delta_error=error,
         state=state,
     )
+
+
+def _split_last(stream):
+    """A stream of rows 0..T as (the stream of its first T − 1 transitions, or None when T is 1,
+    and the last transition as `Horde.update`'s keyword arguments)."""
+    last = dict(
+        x={g: v[-2] for g, v in stream["x"].items()},
+        x_next={g: v[-1] for g, v in stream["x"].items()},
+        signals=stream["signals"][-2],
+        signals_next=stream["signals"][-1],
+        action=stream["action"][-1],
+        mu=stream["mu"][-1],
+    )
+    if stream["action"].shape[0] == 1:
+        return None, (None, last)
+    head = dict(
+        x={g: v[:-1] for g, v in stream["x"].items()},
+        signals=stream["signals"][:-1],
+        action=stream["action"][:-1],
+        mu=stream["mu"][:-1],
+    )
+    return head, (None, last)
 
 
 def simulate_log(

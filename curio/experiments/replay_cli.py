@@ -29,6 +29,12 @@ def add_parser(sub) -> None:
     p.add_argument("--gvfs", type=int, metavar="N", help="replay about N new GVFs instead")
     p.add_argument("--window", type=int, help="the fast horde's window (--gvfs; default its own)")
     p.add_argument("--chunk", type=int, default=8192, help="transitions per lax.scan call")
+    p.add_argument(
+        "--exact",
+        action="store_true",
+        help="replay with Horde.update step by step, so that δ is bit for bit the robot's "
+        "(slower); by default the same arithmetic in fewer operations, equal to rounding",
+    )
     p.add_argument("--json", metavar="FILE", help="write the figures as JSON")
     p.set_defaults(run=_run)
 
@@ -125,7 +131,13 @@ def _replay(args: argparse.Namespace) -> int:
 
     try:
         result = replay.replay(
-            tr, h, pi, chunk=args.chunk, keep_delta=args.gvfs is None, progress=progress
+            tr,
+            h,
+            pi,
+            chunk=args.chunk,
+            keep_delta=args.gvfs is None,
+            exact=args.exact,
+            progress=progress,
         )
     except ValueError as err:
         print(f"\ncurio replay: {err}", file=sys.stderr)

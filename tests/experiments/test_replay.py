@@ -24,14 +24,18 @@ def log_dir(tmp_path_factory):
     return replay.simulate_log(out, steps=STEPS, chunk_records=50)
 
 
-def test_the_agents_gvfs_replay_to_the_logged_delta(log_dir):
+@pytest.mark.parametrize("exact", [True, False])
+def test_the_agents_gvfs_replay_to_the_logged_delta(log_dir, exact):
     tr = replay.load_transitions(log_dir)
     assert len(tr) == STEPS + 1 and tr.skipped == 0  # the initial features, then every cycle
     agent = SurpriseAgent(AgentConfig())
-    result = replay.replay(tr, agent.horde, agent.pi, chunk=64)
+    result = replay.replay(tr, agent.horde, agent.pi, chunk=64, exact=exact)
     assert result.steps == STEPS and result.delta.shape == (STEPS, 2)
-    assert result.max_delta_error is not None and result.max_delta_error < 1e-5
     assert np.any(np.abs(result.delta) > 0)  # something was learned and compared
+    if exact:  # Horde.update itself: the very numbers the agent logged
+        assert result.max_delta_error == 0.0
+    else:  # horde_scan: the same arithmetic, summed in another order
+        assert result.max_delta_error < 1e-6 * (1 + np.abs(result.delta).max())
 
 
 def test_a_lost_chunk_cuts_the_stream_there(log_dir, tmp_path):
@@ -89,8 +93,10 @@ def test_cli_replays_and_reports(log_dir, tmp_path, capsys):
     assert main(["replay", str(log_dir), "--json", str(out), "--chunk", "100"]) == 0
     figures = json.loads(out.read_text())
     assert figures["transitions"] == STEPS and figures["gvfs"] == 2
-    assert figures["max_delta_error"] < 1e-5 and figures["real_time_factor"] > 0
+    assert figures["max_delta_error"] < 1e-3 and figures["real_time_factor"] > 0
     assert "final Z" in capsys.readouterr().out
+    assert main(["replay", str(log_dir), "--json", str(out), "--exact"]) == 0
+    assert json.loads(out.read_text())["max_delta_error"] == 0.0
 
 
 def test_cli_errors(tmp_path, capsys):
@@ -102,3 +108,15 @@ def test_cli_errors(tmp_path, capsys):
     assert (tmp_path / "full" / "keep.txt").read_text() == "mine"
     assert main(["replay", str(tmp_path), "--gvfs", "0"]) == 2
     assert pathlib.Path(tmp_path / "full").exists()
+
+
+def test_an_index_outside_its_group_is_refused(log_dir):
+    import dataclasses
+
+    tr = replay.load_transitions(log_dir)
+    x = dict(tr.x)
+    x["pixels"] = x["pixels"].copy()
+    x["pixels"][7, 3] = tr.feature_groups["pixels"][0]  # one past the last feature
+    agent = SurpriseAgent(AgentConfig())
+    with pytest.raises(ValueError, match=r"x/pixels row 7 holds an index outside \[0, 1600\)"):
+        replay.replay(dataclasses.replace(tr, x=x), agent.horde, agent.pi)

@@ -1,0 +1,136 @@
+"""horde_scan.scan against a lax.scan of Horde.update on the same known stream."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from curio.core import horde_scan
+from tests.core.test_horde import HORDE, T, _diverge, make_stream
+from tests.helpers import x64
+
+
+def rows(stream):
+    """make_stream's transitions as the T + 1 rows that horde_scan takes."""
+    return dict(
+        x={g: np.concatenate([v, stream["x_next"][g][-1:]]) for g, v in stream["x"].items()},
+        signals=np.concatenate([stream["signals"], stream["signals_next"][-1:]]),
+        action=stream["action"],
+        mu=stream["mu"],
+    )
+
+
+@jax.jit
+def by_update(state, stream):
+    def step(s, inputs):
+        s, info = HORDE.update(s, **inputs)
+        return s, info.delta
+
+    return jax.lax.scan(step, state, stream)
+
+
+def both(stream, dtype, state=None, unroll=4):
+    stream = jax.tree.map(
+        lambda v: jnp.asarray(v, jnp.int32 if v.dtype.kind == "i" else dtype), stream
+    )
+    state = HORDE.init(dtype) if state is None else state
+    want = jax.device_get(by_update(state, stream))
+    flat = rows(stream)
+    got = jax.device_get(
+        jax.jit(lambda s, r, pi: horde_scan.scan(HORDE, s, r, pi, unroll=unroll))(
+            state, flat, stream["pi"]
+        )
+    )
+    return got, want
+
+
+def assert_same(got, want, rtol):
+    (g_state, g_delta), (w_state, w_delta) = got, want
+    np.testing.assert_array_equal(np.isnan(g_delta), np.isnan(w_delta))
+    scale = 1 + np.nanmax(np.abs(np.where(np.isfinite(w_delta), w_delta, 0)))
+    np.testing.assert_allclose(g_delta, w_delta, rtol=rtol, atol=rtol * scale)
+    for a, b in zip(jax.tree.leaves(g_state), jax.tree.leaves(w_state), strict=True):
+        if np.asarray(b).dtype.kind == "f":
+            finite = np.abs(np.where(np.isfinite(b), b, 0))
+            atol = rtol * (1 + (finite.max() if finite.size else 0))
+            np.testing.assert_allclose(a, b, rtol=rtol, atol=atol)
+        else:
+            np.testing.assert_array_equal(a, b)
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), stochastic=st.booleans(), bad=st.booleans())
+def test_equals_horde_update_float64(seed, stochastic, bad):
+    # per-step target policies, repeated indices, bumps (γ = 0), ρ = 0 steps that cut traces, and
+    # with `bad` a non-finite reading and a μ of 0 that must be skipped
+    with x64():
+        assert_same(*both(make_stream(seed, stochastic=stochastic, bad=bad), jnp.float64), 1e-10)
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), bad=st.booleans())
+def test_equals_horde_update_float32(seed, bad):
+    assert_same(*both(make_stream(seed, bad=bad), jnp.float32), 1e-4)
+
+
+@pytest.mark.parametrize("unroll", [1, 2, 4, 5])
+def test_any_unroll_gives_the_same_steps(unroll):
+    # T = 6 transitions: unrolls that do not divide it leave a remainder
+    with x64():
+        assert_same(*both(make_stream(3), jnp.float64, unroll=unroll), 1e-10)
+
+
+def test_a_nan_mu_is_skipped_and_cuts_the_traces():
+    stream = make_stream(4)
+    stream["mu"] = stream["mu"].copy()
+    stream["mu"][2] = np.nan  # the log marks a transition not to learn from with a NaN μ
+    with x64():
+        got, want = both(stream, jnp.float64)
+    assert_same(got, want, 1e-10)
+    with x64():
+        (learned, _), _ = both(make_stream(4), jnp.float64)
+    # the skip changed what was learned (δ itself does not depend on μ, so it is still reported)
+    assert np.all(np.isfinite(got[1][2]))
+    assert not np.allclose(got[0].groups[0].learner.w, learned.groups[0].learner.w)
+
+
+def test_a_diverged_learner_stays_diverged_and_untouched():
+    stream = make_stream(12)
+    state = _diverge(HORDE.init(), HORDE.names.index("rot"))
+    got, want = both(stream, jnp.float32, state=state)
+    assert_same(got, want, 1e-4)
+    flags = np.concatenate([gs.diverged for gs in got[0].groups])
+    assert flags.sum() == 1  # only "rot", and every other learner learned on
+
+
+def test_a_learner_that_overflows_is_flagged_on_its_next_step():
+    stream = make_stream(13)
+    state = HORDE.init()
+    group = state.groups[0]
+    w = group.learner.w.at[0, 5].set(jnp.inf)  # as if the step before had overflowed
+    state = state._replace(
+        groups=(group._replace(learner=group.learner._replace(w=w)), *state.groups[1:])
+    )
+    got, want = both(stream, jnp.float32, state=state)
+    assert_same(got, want, 1e-4)
+    assert bool(got[0].groups[0].diverged[0])
+
+
+def test_bad_streams_name_what_is_wrong():
+    flat = jax.tree.map(jnp.asarray, rows(make_stream(0)))
+    state, pi = HORDE.init(), jnp.ones((3, 5)) / 5
+    short = dict(flat, mu=flat["mu"][:-1])
+    with pytest.raises(ValueError, match=r"stream\['mu'\]"):
+        horde_scan.scan(HORDE, state, short, pi)
+    rowless = dict(flat, x={g: v[:-1] for g, v in flat["x"].items()})
+    with pytest.raises(ValueError, match="one row more than"):
+        horde_scan.scan(HORDE, state, rowless, pi)
+    with pytest.raises(ValueError, match="pi: expected shape"):
+        horde_scan.scan(HORDE, state, flat, jnp.ones((2, 5)))
+    with pytest.raises(ValueError, match="action"):
+        horde_scan.scan(HORDE, state, dict(flat, action=flat["action"][:0]), pi)
+    assert T == flat["action"].shape[0]
