@@ -27,6 +27,7 @@ from curio.core import behavior, horde, horde_scan
 from curio.core.fast_horde import FastHorde
 
 __all__ = [
+    "ENGINES",
     "ReplayResult",
     "Transitions",
     "load_transitions",
@@ -202,7 +203,7 @@ def replay(
     chunk: int = 8192,
     keep_delta: bool = True,
     unroll: int | None = None,
-    exact: bool = False,
+    engine: str = "auto",
     progress=None,
 ) -> ReplayResult:
     """Rerun a horde over the transitions with one jitted `lax.scan` per chunk.
@@ -215,13 +216,15 @@ def replay(
         robot's agent starts).
       chunk: transitions per scan call (bounds the outputs held in memory).
       keep_delta: return δ per step ([steps, M]); leave off for large hordes.
-      unroll: steps per iteration of the compiled loop (`lax.scan`'s unroll); by default 4 for
-        a `Horde` replayed with `horde_scan` (its packed vectors then alternate between two
-        buffers instead of being copied each step) and 1 otherwise.
-      exact: replay a `Horde` with `Horde.update` itself, step by step, so that δ is the very
-        number the robot computed (max_delta_error 0 on a robot's own log). By default a `Horde`
-        is replayed with `horde_scan.scan`, the same arithmetic in about a third of the XLA
-        operations, equal to it to floating-point rounding.
+      unroll: steps per iteration of the XLA loop (`lax.scan`'s unroll); by default 4 for the
+        "scan" engine (its packed vectors then alternate between two buffers instead of being
+        copied each step) and 1 otherwise.
+      engine: how a `Horde` is stepped (a `FastHorde` always steps with its own update):
+        "exact", `Horde.update` itself under `lax.scan`, so that δ is the very number the robot
+        computed (max_delta_error 0 on a robot's own log); "scan", `horde_scan.scan`, the same
+        arithmetic in fewer XLA operations; "compiled", `replay_kernel`'s Numba loop, the same
+        arithmetic with no per-operation cost; "auto" (the default), "compiled" where Numba is
+        installed, else "scan". "scan" and "compiled" equal "exact" to floating-point rounding.
       progress: optional callable(done, total) after each chunk.
 
     Returns:
@@ -244,11 +247,11 @@ def replay(
         raise ValueError("replay needs at least 2 cycles")
     chunk = max(1, min(chunk, steps))
     pi = jnp.asarray(pi, jnp.float32)
-    packed = isinstance(h, horde.Horde) and not exact
+    engine = _engine(h, engine)
     if unroll is None:
-        unroll = 4 if packed else 1
-    if packed:
-        for g in h.groups:  # the packed scan's scatter trusts its indices
+        unroll = 4 if engine == "scan" else 1
+    if engine in ("scan", "compiled"):
+        for g in h.groups:  # the packed scan's scatter and the compiled loop trust their indices
             bad = (tr.x[g.name] < 0) | (tr.x[g.name] >= g.num_features)
             if bad.any():
                 row = int(np.argmax(bad.any(axis=1)))
@@ -257,14 +260,19 @@ def replay(
                     f" {tr.x[g.name][row][bad[row]][:5].tolist()}"
                 )
 
+    def rows(lo, hi, to=jnp.asarray):  # rows lo..hi: transition t goes from row t to row t + 1
+        return dict(
+            x={g: to(tr.x[g][lo : hi + 1]) for g in h.spec.features},
+            signals=to(signals[lo : hi + 1]),
+            action=to(tr.action[lo:hi]),
+            mu=to(tr.mu[lo:hi]),
+        )
+
     def inputs(lo, hi):  # all but the span's last step, and that step
-        if packed:  # the rows lo..hi once: transition t goes from row t to row t + 1
-            return dict(
-                x={g: jnp.asarray(tr.x[g][lo : hi + 1]) for g in h.spec.features},
-                signals=jnp.asarray(signals[lo : hi + 1]),
-                action=jnp.asarray(tr.action[lo:hi]),
-                mu=jnp.asarray(tr.mu[lo:hi]),
-            )
+        if engine == "scan":
+            return rows(lo, hi)
+        if engine == "compiled":
+            return rows(lo, hi, to=np.asarray)
         both = span(lo, hi)
         return jax.tree.map(lambda v: v[:-1], both), jax.tree.map(lambda v: v[-1], both)
 
@@ -282,9 +290,15 @@ def replay(
     # adds thread hand-offs to it (measured: 7.8 → 3.9 µs per step for seed A's two GVFs)
     options = {"xla_cpu_enable_concurrency_optimized_scheduler": h.num_gvfs > 64}
 
+    def last_step(state, xs):
+        # the span's last step on its own, for its full report: the loop keeps only δ, so XLA
+        # drops the rest of HordeInfo from the loop's body
+        state, last = h.update(state, pi=pi, **xs)
+        return state, last.delta[None], last
+
     @functools.partial(jax.jit, compiler_options=options)
     def run(state, xs):
-        if packed:
+        if engine == "scan":
             stream, xs = _split_last(xs)
             if stream is None:
                 deltas = jnp.zeros((0, h.num_gvfs)) if keep_delta else None
@@ -298,22 +312,37 @@ def replay(
                 return s, info.delta if keep_delta else None
 
             state, deltas = jax.lax.scan(step, state, xs[0], unroll=unroll)
-        # the span's last step outside the loop, for its full report: the loop keeps only δ,
-        # so XLA drops the rest of HordeInfo from the loop's body
-        state, last = h.update(state, pi=pi, **xs[1])
-        return state, deltas, last.delta[None], last
+        state, d_last, last = last_step(state, xs[1])
+        return state, deltas, d_last, last
 
+    def compiled(state, xs):
+        from curio.experiments import replay_kernel
+
+        stream, (_, final) = _split_last(xs)
+        deltas = None
+        if stream is not None:
+            state, deltas = replay_kernel.run(h, state, stream, pi)
+        if deltas is None:
+            deltas = np.zeros((0, h.num_gvfs), np.float32)
+        state, d_last, last = final_step(state, final)
+        return state, deltas if keep_delta else None, d_last, last
+
+    final_step = jax.jit(last_step, compiler_options=options)
+    advance = compiled if engine == "compiled" else run
     state = h.init() if state is None else state
     spans = [(lo, min(lo + chunk, steps)) for lo in range(0, steps, chunk)]
     t0 = time.perf_counter()
-    jax.block_until_ready(run(state, inputs(*spans[0])))  # compiles the full-chunk shape
-    if spans[-1][1] - spans[-1][0] != spans[0][1] - spans[0][0]:
-        jax.block_until_ready(run(state, inputs(*spans[-1])))
+    if engine == "compiled":  # compiles the loop (once per dtype) and the last step
+        jax.block_until_ready(advance(state, inputs(0, min(2, steps))))
+    else:  # compiles the full-chunk shape
+        jax.block_until_ready(advance(state, inputs(*spans[0])))
+        if spans[-1][1] - spans[-1][0] != spans[0][1] - spans[0][0]:
+            jax.block_until_ready(advance(state, inputs(*spans[-1])))
     compile_seconds = time.perf_counter() - t0
     deltas, last = [], None
     t0 = time.perf_counter()
     for lo, hi in spans:
-        state, d, d_last, last = run(state, inputs(lo, hi))
+        state, d, d_last, last = advance(state, inputs(lo, hi))
         if keep_delta:
             deltas += [d, d_last]
         if progress is not None:
@@ -338,6 +367,35 @@ def replay(
         max_delta_error=error,
         state=state,
     )
+
+
+ENGINES = ("auto", "compiled", "scan", "exact")
+
+
+def _engine(h, engine: str) -> str:
+    """The engine `replay` uses for this horde: "auto" resolved, the choice checked."""
+    if engine not in ENGINES:
+        raise ValueError(f"engine: expected one of {ENGINES}, got {engine!r}")
+    if not isinstance(h, horde.Horde):
+        if engine in ("compiled", "scan"):
+            raise ValueError(
+                f"engine {engine!r} steps a Horde; a {type(h).__name__} replays with its own "
+                "update (engine 'auto' or 'exact')"
+            )
+        return "exact"
+    if engine == "auto":
+        from curio.experiments import replay_kernel
+
+        return "compiled" if replay_kernel.available() else "scan"
+    if engine == "compiled":
+        from curio.experiments import replay_kernel
+
+        if not replay_kernel.available():
+            raise ValueError(
+                "engine 'compiled' needs Numba (pip install 'curio[replay]'); "
+                "engine 'scan' needs nothing more"
+            )
+    return engine
 
 
 def _split_last(stream):

@@ -30,10 +30,13 @@ def add_parser(sub) -> None:
     p.add_argument("--window", type=int, help="the fast horde's window (--gvfs; default its own)")
     p.add_argument("--chunk", type=int, default=8192, help="transitions per lax.scan call")
     p.add_argument(
-        "--exact",
-        action="store_true",
-        help="replay with Horde.update step by step, so that δ is bit for bit the robot's "
-        "(slower); by default the same arithmetic in fewer operations, equal to rounding",
+        "--engine",
+        choices=("auto", "compiled", "scan", "exact"),
+        default="auto",
+        help="how the agent's GVFs (or a --gvfs horde of <= 64) are stepped: 'exact' is "
+        "Horde.update itself, δ bit for bit the robot's; 'scan' the same arithmetic in fewer XLA "
+        "operations; 'compiled' a Numba loop (curio[replay]); 'auto' compiled if Numba is "
+        "installed, else scan (default)",
     )
     p.add_argument("--json", metavar="FILE", help="write the figures as JSON")
     p.set_defaults(run=_run)
@@ -136,7 +139,7 @@ def _replay(args: argparse.Namespace) -> int:
             pi,
             chunk=args.chunk,
             keep_delta=args.gvfs is None,
-            exact=args.exact,
+            engine=args.engine,
             progress=progress,
         )
     except ValueError as err:

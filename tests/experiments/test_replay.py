@@ -24,17 +24,17 @@ def log_dir(tmp_path_factory):
     return replay.simulate_log(out, steps=STEPS, chunk_records=50)
 
 
-@pytest.mark.parametrize("exact", [True, False])
-def test_the_agents_gvfs_replay_to_the_logged_delta(log_dir, exact):
+@pytest.mark.parametrize("engine", ["exact", "scan", "compiled"])
+def test_the_agents_gvfs_replay_to_the_logged_delta(log_dir, engine):
     tr = replay.load_transitions(log_dir)
     assert len(tr) == STEPS + 1 and tr.skipped == 0  # the initial features, then every cycle
     agent = SurpriseAgent(AgentConfig())
-    result = replay.replay(tr, agent.horde, agent.pi, chunk=64, exact=exact)
+    result = replay.replay(tr, agent.horde, agent.pi, chunk=64, engine=engine)
     assert result.steps == STEPS and result.delta.shape == (STEPS, 2)
     assert np.any(np.abs(result.delta) > 0)  # something was learned and compared
-    if exact:  # Horde.update itself: the very numbers the agent logged
+    if engine == "exact":  # Horde.update itself: the very numbers the agent logged
         assert result.max_delta_error == 0.0
-    else:  # horde_scan: the same arithmetic, summed in another order
+    else:  # the same arithmetic, summed in another order
         assert result.max_delta_error < 1e-6 * (1 + np.abs(result.delta).max())
 
 
@@ -95,7 +95,7 @@ def test_cli_replays_and_reports(log_dir, tmp_path, capsys):
     assert figures["transitions"] == STEPS and figures["gvfs"] == 2
     assert figures["max_delta_error"] < 1e-3 and figures["real_time_factor"] > 0
     assert "final Z" in capsys.readouterr().out
-    assert main(["replay", str(log_dir), "--json", str(out), "--exact"]) == 0
+    assert main(["replay", str(log_dir), "--json", str(out), "--engine", "exact"]) == 0
     assert json.loads(out.read_text())["max_delta_error"] == 0.0
 
 

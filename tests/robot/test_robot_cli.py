@@ -172,7 +172,7 @@ def test_end_to_end_on_the_fake_create_with_every_fault(tmp_path):
     tr = replay.load_transitions(out / "log")
     assert tr.skipped >= int(got.records["stopped"][:-1].sum()) > 0
     agent = SurpriseAgent(cli.parse_config(got.meta["config_text"]).agent)
-    assert replay.replay(tr, agent.horde, agent.pi, exact=True).max_delta_error == 0.0
+    assert replay.replay(tr, agent.horde, agent.pi, engine="exact").max_delta_error == 0.0
 
 
 def test_a_wheel_drop_on_the_fake_is_reported_as_a_drop_to_passive(tmp_path):
