@@ -35,6 +35,7 @@ bench: $(STAMP)
 	$(BIN)/python scripts/bench_envs.py --markdown BENCHMARKS.md
 	$(BIN)/python scripts/bench_robot.py --duration 60 --markdown BENCHMARKS.md
 	$(BIN)/python scripts/bench_models.py --markdown BENCHMARKS.md
+	$(BIN)/python scripts/bench_replay.py --markdown BENCHMARKS.md
 
 pictures: $(STAMP)
 	$(BIN)/python scripts/render_frames.py --out docs/images

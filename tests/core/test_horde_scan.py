@@ -134,3 +134,19 @@ def test_bad_streams_name_what_is_wrong():
     with pytest.raises(ValueError, match="action"):
         horde_scan.scan(HORDE, state, dict(flat, action=flat["action"][:0]), pi)
     assert T == flat["action"].shape[0]
+
+
+def test_vmap_over_streams_equals_a_loop():
+    # one stream per seed, replayed side by side
+    streams = [rows(make_stream(seed)) for seed in (20, 21)]
+    pis = np.stack([make_stream(seed)["pi"] for seed in (20, 21)])
+    stacked = jax.tree.map(lambda *v: jnp.asarray(np.stack(v), jnp.float32), *streams)
+    stacked["x"] = {g: jnp.asarray(np.stack([s["x"][g] for s in streams])) for g in streams[0]["x"]}
+    stacked["action"] = jnp.asarray(np.stack([s["action"] for s in streams]))
+    state = HORDE.init()
+    run = jax.vmap(lambda st, pi: horde_scan.scan(HORDE, state, st, pi))
+    _, deltas = jax.jit(run)(stacked, jnp.asarray(pis, jnp.float32))
+    for k, stream in enumerate(streams):
+        flat = jax.tree.map(jnp.asarray, stream)
+        _, alone = horde_scan.scan(HORDE, state, flat, jnp.asarray(pis[k], jnp.float32))
+        np.testing.assert_allclose(deltas[k], alone, rtol=1e-6, atol=1e-4)

@@ -12,7 +12,7 @@ import pytest
 from curio.cli import main
 from curio.core import horde
 from curio.core.fast_horde import FastHorde
-from curio.experiments import replay
+from curio.experiments import replay, replay_kernel
 from curio.experiments.surprise_agent import AgentConfig, SurpriseAgent
 
 STEPS = 240
@@ -26,6 +26,8 @@ def log_dir(tmp_path_factory):
 
 @pytest.mark.parametrize("engine", ["exact", "scan", "compiled"])
 def test_the_agents_gvfs_replay_to_the_logged_delta(log_dir, engine):
+    if engine == "compiled" and not replay_kernel.available():
+        pytest.skip("needs numba (curio[replay])")
     tr = replay.load_transitions(log_dir)
     assert len(tr) == STEPS + 1 and tr.skipped == 0  # the initial features, then every cycle
     agent = SurpriseAgent(AgentConfig())
