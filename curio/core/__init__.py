@@ -10,7 +10,7 @@ Imports only jax and numpy. The public contract (see DESIGN.md):
     j = behavior.switch(key, current, z, tau=0.2)
 """
 
-from curio.core import behavior, gtd, horde, progress, surprise, td, tiles
+from curio.core import behavior, gtd, horde, horde_scan, progress, surprise, td, tiles
 from curio.core.behavior import BehaviorOutput, CuriousState, NonReactiveState
 from curio.core.gtd import GTDState
 from curio.core.horde import Horde, HordeInfo, HordeSpec, HordeState, Question
@@ -39,6 +39,7 @@ __all__ = [
     "behavior",
     "gtd",
     "horde",
+    "horde_scan",
     "progress",
     "surprise",
     "td",

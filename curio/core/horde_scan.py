@@ -11,11 +11,12 @@ before the first step. `scan` uses that in two ways:
   the scalars of every GVF of every group together, and one pass that rewrites the four vectors;
   the dense row of xₜ₊₁ is built once and kept as the next step's xₜ.
 
-On a CPU a step of a small horde costs what its XLA operations cost, and this form has a bit more
-than half as many as a `lax.scan` of `Horde.update` (BENCHMARKS.md, "Replay"). The results are
-`Horde.update`'s to floating-point rounding (the sums run in another order; the tests hold them to
-it), with the same treatment of skipped steps (a NaN μ, a non-finite cumulant) and of divergence.
-It composes with `jax.jit` and `jax.vmap` like the update itself.
+On a CPU a step of a small horde costs what its XLA operations cost, and this form has about 23
+of them a step for seed A's two GVFs against 56 for a `lax.scan` of `Horde.update`, about 1.6×
+faster (BENCHMARKS.md, "Replay"). The results are `Horde.update`'s to floating-point rounding
+(the sums run in another order; the tests hold them to it), with the same treatment of skipped
+steps (a NaN μ, a non-finite cumulant) and of divergence. It composes with `jax.jit` and
+`jax.vmap` like the update itself.
 
 Example:
     >>> import jax.numpy as jnp, numpy as np
