@@ -33,6 +33,11 @@ def by_update(state, stream):
     return jax.lax.scan(step, state, stream)
 
 
+@jax.jit
+def by_scan(state, stream, pi):
+    return horde_scan.scan(HORDE, state, stream, pi)
+
+
 def both(stream, dtype, state=None, unroll=4):
     stream = jax.tree.map(
         lambda v: jnp.asarray(v, jnp.int32 if v.dtype.kind == "i" else dtype), stream
@@ -40,11 +45,11 @@ def both(stream, dtype, state=None, unroll=4):
     state = HORDE.init(dtype) if state is None else state
     want = jax.device_get(by_update(state, stream))
     flat = rows(stream)
-    got = jax.device_get(
-        jax.jit(lambda s, r, pi: horde_scan.scan(HORDE, s, r, pi, unroll=unroll))(
-            state, flat, stream["pi"]
-        )
-    )
+    if unroll == 4:  # the default, compiled once for every example
+        got = by_scan(state, flat, stream["pi"])
+    else:
+        got = horde_scan.scan(HORDE, state, flat, stream["pi"], unroll=unroll)
+    got = jax.device_get(got)
     return got, want
 
 
@@ -148,5 +153,5 @@ def test_vmap_over_streams_equals_a_loop():
     _, deltas = jax.jit(run)(stacked, jnp.asarray(pis, jnp.float32))
     for k, stream in enumerate(streams):
         flat = jax.tree.map(jnp.asarray, stream)
-        _, alone = horde_scan.scan(HORDE, state, flat, jnp.asarray(pis[k], jnp.float32))
+        _, alone = by_scan(state, flat, jnp.asarray(pis[k], jnp.float32))
         np.testing.assert_allclose(deltas[k], alone, rtol=1e-6, atol=1e-4)
