@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import functools
 
+import jax
 import numpy as np
 
 __all__ = ["available", "run"]
@@ -127,15 +128,13 @@ def _kernel():
     return group_scan
 
 
-def _knowns(params, signals, pi_a, mu):
-    """[T, 4, M] ρ, γₜ, γₜ₊₁ and cumulants of one group, as `horde_scan._knowns` in NumPy."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        rho = pi_a[:, params["policy"]] / mu[:, None]
-    terminal = params["terminal"]
-    flag = (terminal >= 0)[None, :] & (signals[:, np.maximum(terminal, 0)] != 0)
-    gamma = np.where(flag, 0, params["gamma"][None, :]).astype(signals.dtype)
-    cumulant = signals[1:, params["cumulant"]]
-    return np.ascontiguousarray(np.stack([rho, gamma[:-1], gamma[1:], cumulant], axis=1))
+@jax.jit
+def _knowns(params, stream, pi):
+    """[T, 4, M] for every GVF in group order: `horde_scan._knowns`, compiled."""
+    from curio.core import horde_scan
+
+    dtype = params.gamma.dtype
+    return horde_scan._knowns(params, stream, pi, jax.numpy.asarray(stream["action"]), dtype)
 
 
 def run(h, state, stream, pi):
@@ -146,22 +145,19 @@ def run(h, state, stream, pi):
     indices must lie in their groups' ranges (the loop does not check them;
     `curio.experiments.replay` does).
     """
-    import jax
-
     from curio.core import gtd, progress, surprise
     from curio.core.horde import HordeState
 
     group_scan = _kernel()
-    action = np.asarray(stream["action"], np.int64)
-    steps = len(action)
+    steps = len(stream["action"])
     dtype = np.dtype(state.groups[0].learner.w.dtype)
-    signals = np.asarray(stream["signals"], dtype)
-    mu = np.asarray(stream["mu"], dtype)
-    pi = np.asarray(pi, dtype)
-    if pi.ndim == 2:  # [P, A], constant
-        pi_a = pi[:, action].T  # [T, P]
-    else:  # [T, P, A]
-        pi_a = np.take_along_axis(pi, action[:, None, None], axis=2)[:, :, 0]
+    # ρ, γ and the cumulants of every step, as horde_scan finds them
+    knowns = _knowns(
+        jax.tree.map(lambda *a: jax.numpy.concatenate(a), *[gs.params for gs in state.groups]),
+        {k: stream[k] for k in ("signals", "mu", "action")},
+        pi,
+    )
+    knowns = np.asarray(knowns)
     spec = h.spec
     consts = np.array(
         [spec.surprise_decay, spec.progress_decay, float(spec.surprise_on_policy), 0.0, 1.0],
@@ -175,8 +171,7 @@ def run(h, state, stream, pi):
         vectors = np.stack([gs.learner.w, gs.learner.h, gs.learner.e, gs.progress.dex])
         scalars = np.stack([gs.surprise.mean, gs.surprise.var, gs.progress.weight])
         diverged = np.array(gs.diverged, bool)
-        params = {k: np.asarray(getattr(p, k)) for k in ("policy", "terminal", "gamma", "cumulant")}
-        known = _knowns(params, signals, pi_a, mu)
+        known = np.ascontiguousarray(knowns[:, :, col : col + len(g.questions)])
         coefs = np.stack([p.alpha, p.beta, p.lam]).astype(dtype)
         idx = np.ascontiguousarray(np.asarray(stream["x"][g.name]), np.int64)
         group_scan(vectors, scalars, diverged, idx, known, coefs, consts, out, col)
