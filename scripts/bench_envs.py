@@ -13,7 +13,6 @@ Usage:
 from __future__ import annotations
 
 import argparse
-import datetime
 import os
 import statistics
 import sys
@@ -23,7 +22,7 @@ import jax
 import jax.numpy as jnp
 
 sys.path.insert(0, os.path.dirname(__file__))
-from bench_horde import machine
+from bench_horde import heading, machine
 
 from curio import envs
 
@@ -96,12 +95,8 @@ def main(argv=None) -> int:
     print()
     print(text)
     if args.markdown:
-        stamp = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")
         with open(args.markdown, "a") as f:
-            f.write(
-                f"\n### World steps, {stamp}\n\n- machine: {machine()}\n- command: `{command}`\n\n"
-            )
-            f.write(text)
+            f.write(heading("World steps", command) + "\n" + text)
     return 0
 
 

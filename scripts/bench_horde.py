@@ -74,6 +74,12 @@ def machine() -> str:
     )
 
 
+def heading(title: str, command: str, level: str = "###") -> str:
+    """The Markdown every benchmark's results start with: title and UTC time, machine, command."""
+    stamp = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")
+    return f"\n{level} {title}, {stamp}\n\n- machine: {machine()}\n- command: `{command}`\n"
+
+
 def _pool(n: int, m: int, seed: int = 0):
     rng = np.random.default_rng(seed)
     idx = np.stack([rng.choice(n, m, replace=False) for _ in range(POOL)]).astype(np.int32)
@@ -342,11 +348,8 @@ def main(argv=None) -> int:
                 indent=2,
             )
     if args.markdown:
-        stamp = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")
         with open(args.markdown, "a") as f:
-            f.write(
-                f"\n### Horde step, {stamp}\n\n- machine: {machine()}\n- command: `{command}`\n"
-            )
+            f.write(heading("Horde step", command))
             f.write("- median ms per step over the timed steps (lower is better)\n")
             if bandwidth:
                 window = args.window or "default (32 up to 2,048 features, 64 above)"

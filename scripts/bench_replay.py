@@ -13,7 +13,6 @@ Usage:
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
 import pathlib
 import statistics
@@ -21,7 +20,7 @@ import subprocess
 import sys
 import tempfile
 
-from bench_horde import machine
+from bench_horde import heading, machine
 
 ENGINES = ("compiled", "scan", "exact")
 
@@ -90,13 +89,11 @@ def main() -> int:
     )
     print(head + body)
     if args.markdown:
-        stamp = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")
         command = "python scripts/bench_replay.py " + " ".join(sys.argv[1:])
         with open(args.markdown, "a") as f:
             f.write(
-                f"\n#### Replay, {stamp}\n\n- machine: {machine()}\n- command: `{command}`\n"
-                f"- {args.repeats} runs per engine of `curio replay {log} --chunk 50000 --engine E`"
-                "\n\n" + head + body
+                heading("Replay", command, level="####") + f"- {args.repeats} runs per engine of "
+                f"`curio replay {log} --chunk 50000 --engine E`\n\n" + head + body
             )
     return 0
 

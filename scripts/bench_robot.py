@@ -17,7 +17,6 @@ Usage:
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
 import os
 import pathlib
@@ -28,7 +27,7 @@ import tempfile
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from bench_horde import machine
+from bench_horde import heading, machine
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 TARGETS = {"period_p99_ms": 31.0, "compute_p99_ms": 10.0, "stop_latency_ms": 100.0}
@@ -162,12 +161,11 @@ def main(argv=None) -> int:
     print()
     print(text)
     if args.markdown:
-        stamp = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")
+        title = f"Robot shell on the fake Create, every fault, {args.duration:.0f} s"
         with open(args.markdown, "a") as f:
             f.write(
-                f"\n### Robot shell on the fake Create, every fault, {args.duration:.0f} s, "
-                f"{stamp}\n\n- machine: {machine()}\n- command: `{invocation}`\n"
-                f"- load average before: {load_before}; baseline: {baseline}\n"
+                heading(title, invocation)
+                + f"- load average before: {load_before}; baseline: {baseline}\n"
                 f"- targets: period p99 ≤ 31 ms, step p99 ≤ 10 ms, stop ≤ 100 ms after a "
                 "stall, no crash, log_records == cycles\n\n"
             )
