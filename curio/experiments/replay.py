@@ -332,12 +332,10 @@ def replay(
     state = h.init() if state is None else state
     spans = [(lo, min(lo + chunk, steps)) for lo in range(0, steps, chunk)]
     t0 = time.perf_counter()
-    if engine == "compiled":  # compiles the loop (once per dtype) and the last step
-        jax.block_until_ready(advance(state, inputs(0, min(2, steps))))
-    else:  # compiles the full-chunk shape
-        jax.block_until_ready(advance(state, inputs(*spans[0])))
-        if spans[-1][1] - spans[-1][0] != spans[0][1] - spans[0][0]:
-            jax.block_until_ready(advance(state, inputs(*spans[-1])))
+    # compiles the full chunk's shape (and the compiled engine's loop and its knowns' program)
+    jax.block_until_ready(advance(state, inputs(*spans[0])))
+    if spans[-1][1] - spans[-1][0] != spans[0][1] - spans[0][0]:
+        jax.block_until_ready(advance(state, inputs(*spans[-1])))
     compile_seconds = time.perf_counter() - t0
     deltas, last = [], None
     t0 = time.perf_counter()
