@@ -7,6 +7,7 @@ held out, 14,000 memories, the config's updates), ≥ 90 % on each of three seed
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import os
@@ -20,7 +21,8 @@ import pytest
 from curio import cli
 from curio.experiments import rooms
 from curio.experiments.checkpoint import Checkpointer
-from curio.models import LearnerConfig, replay
+from curio.models import LearnerConfig, LearnerState, TrainInfo, replay
+from curio.models import reward as reward_lib
 
 CONFIG = pathlib.Path(__file__).parents[2] / "configs" / "curious_rooms.toml"
 
@@ -238,6 +240,73 @@ def test_dagger_labels_the_states_the_policy_drives_to_with_the_demonstrators_ac
     np.testing.assert_array_equal(batch.image.reshape(2, 40, 64, 64, 1), np.stack(images, 1))
 
 
+class _StubLearner:
+    """What `curious_chunk` asks of a learner, without networks: Q ≡ 0 (so ε = 1 acts at
+    random anyway), a reward that tells transitions apart, the real running std, no training."""
+
+    def q_values(self, q_params, image, speeds):
+        return jnp.zeros((image.shape[0], 4))
+
+    def reward(self, model_params, batch):
+        frames = jnp.mean(batch.next_image.astype(jnp.float32), axis=(1, 2, 3))
+        return frames + 10.0 * batch.next_speeds[:, 0] + 100.0 * batch.action
+
+    def observe(self, state, reward):
+        return state._replace(
+            reward_std=reward_lib.running_std_update(state.reward_std, reward, 0.9)
+        )
+
+    def train_step(self, state, batch, key):
+        zero = jnp.float32(0.0)
+        return state, TrainInfo(zero, zero, zero, zero, zero)
+
+
+@functools.cache
+def _phases(config: rooms.RoomsConfig) -> rooms._Phases:
+    """One `_Phases` per config (building its learners takes seconds): tests share TINY's."""
+    return rooms._Phases(config)
+
+
+def test_the_curious_phase_keeps_the_real_successor_at_a_reset_and_rewards_what_was_taken(
+    tmp_path,
+):
+    config = rooms._with_world_speeds(rooms.load_config(_write(tmp_path, TINY)))
+    cc = config.curiosity  # 2 worlds, a ring of 16, a reset after every 6 decisions
+    phases = _phases(config)
+    env, learner = phases.env_fixed, _StubLearner()
+    zero = jnp.zeros(())
+    start = LearnerState(
+        zero, zero, zero, zero, zero, reward_lib.running_std_init(cc.worlds), jnp.int32(0)
+    )
+    fresh = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(1), cc.worlds))
+    chunk = phases.curious_chunk(learner)
+    carry = (start, replay.init(cc.memories), fresh, jnp.zeros((cc.worlds, 2)))
+    n = cc.reset_every
+    carry, (_, online, _) = chunk(carry, 0, jax.random.PRNGKey(2), fresh, n)
+    # the decision after which the worlds were reset started its return afresh
+    np.testing.assert_array_equal(carry[0].reward_std.ret, 0.0)
+    carry, (_, online_after, _) = chunk(carry, n, jax.random.PRNGKey(2), fresh, 1)
+    w = cc.worlds
+    memory = jax.tree.map(lambda x: x[: (n + 1) * w].reshape(n + 1, w, *x.shape[1:]), carry[1].data)
+
+    # replaying the actions taken from the start: the transition stored at the reset holds the
+    # frame and speeds its action led to, and the next decision starts from the start at rest
+    act = jax.jit(jax.vmap(lambda s, v, x: phases._act(env, s, v, x)))
+    states, speeds = fresh, jnp.zeros((w, 2))
+    for t in range(n):
+        np.testing.assert_array_equal(memory.image[t], states.obs["image"])
+        np.testing.assert_array_equal(memory.speeds[t], speeds)
+        states, speeds = act(states, speeds, memory.action[t])
+        np.testing.assert_array_equal(memory.next_image[t], states.obs["image"])
+        np.testing.assert_array_equal(memory.next_speeds[t], speeds)
+    assert np.any(memory.next_image[n - 1] != fresh.obs["image"])  # it had moved
+    np.testing.assert_array_equal(memory.image[n], fresh.obs["image"])
+    np.testing.assert_array_equal(memory.speeds[n], 0.0)
+    # the on-line reward (the one the running std follows) is that of the transition just taken
+    per_step = jax.vmap(lambda b: jnp.mean(learner.reward(None, b)))(memory)
+    np.testing.assert_allclose([*online, *online_after], per_step, rtol=1e-6)
+
+
 def _imitation_agreement(seed, updates, *, worlds=None, seconds=None):
     """Held-out agreement of imitation at the shipped config's sizes (or smaller ones).
 
@@ -316,7 +385,7 @@ def test_end_to_end_on_a_tiny_config(tmp_path, capsys):
 
     # the checkpoints restore identical models
     config = rooms._with_world_speeds(rooms.load_config(config_path))
-    phases = rooms._Phases(config)
+    phases = _phases(config)
     fresh = phases.learner.init(jax.random.PRNGKey(9))
     like = {"model": fresh.model, "q": fresh.q}
     with Checkpointer(out / "checkpoints") as ckpt:
