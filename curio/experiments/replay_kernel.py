@@ -1,10 +1,11 @@
 """A compiled replay of a small horde: `Horde.update`'s arithmetic as one Numba loop.
 
 On a CPU a step of a few GVFs costs what its XLA operations cost, whatever their size: some twenty
-of them even in `horde_scan`'s packed form, about 3 µs a step for seed A's two GVFs on a 2-core
-Xeon, which is the 10,000× real time the replay aims at and no better (BENCHMARKS.md, "Replay").
-A loop compiled by Numba has no per-operation cost: each step is a few passes over the vectors and
-gathers at the active indices, as a C programmer would write it.
+of them even in `horde_scan`'s packed form, which replays seed A's two GVFs at about 8,600× real
+time on a 2-core Xeon, short of the 10,000× the replay aims at (BENCHMARKS.md, "Replay"). A loop
+compiled by Numba has no per-operation cost: each step is a few passes over the vectors and
+gathers at the active indices, as a C programmer would write it, and replays them at about
+26,000×.
 
 The arithmetic is `curio.core.horde._group_update`'s, term for term: the scalars from gathers at
 the active indices and one pass over the old vectors (eₜ₋₁ᵀhₜ and Σw, which flags a learner whose
