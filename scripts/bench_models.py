@@ -16,7 +16,6 @@ Usage:
 from __future__ import annotations
 
 import argparse
-import datetime
 import os
 import statistics
 import sys
@@ -26,7 +25,7 @@ import jax
 import jax.numpy as jnp
 
 sys.path.insert(0, os.path.dirname(__file__))
-from bench_horde import machine
+from bench_horde import heading
 
 from curio.experiments import rooms
 from curio.models import Learner, LearnerConfig, replay
@@ -105,11 +104,7 @@ def main(argv=None) -> int:
 
     command = "python scripts/bench_models.py " + " ".join(argv or sys.argv[1:])
     lines = [
-        f"### Seed B's models ({datetime.date.today().isoformat()})",
-        "",
-        f"Machine: {machine()}",
-        f"Command: `{command.strip()}`",
-        "",
+        heading("Seed B's models", command.strip()),
         "| what | time |",
         "|---|---|",
         *[f"| {a} | {b} |" for a, b in rows],
