@@ -268,7 +268,7 @@ def replay(
             mu=to(tr.mu[lo:hi]),
         )
 
-    def inputs(lo, hi):  # all but the span's last step, and that step
+    def inputs(lo, hi):  # the rows (the XLA and compiled scans), or the steps but the last and it
         if engine == "scan":
             return rows(lo, hi)
         if engine == "compiled":
