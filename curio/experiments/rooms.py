@@ -1152,11 +1152,14 @@ def run(
     ev = config.evaluation
     rooms: dict[str, np.ndarray] = {}
     poses: dict[str, np.ndarray] = {}
-    for index, name in enumerate(wanted):
+    for name in wanted:
         t0 = time.perf_counter()
         kind = name if name in ("random", "demonstrator") else "q"
         q_params = trained[name].q if kind == "q" else pretrained.q
-        entered, path = ph.evaluator(kind)(q_params, jax.random.fold_in(k_eval, index))
+        # each policy its own key whatever else is evaluated, so that its runs do not change
+        # with the list (rooms entered vary a lot with the runs' ε draws alone)
+        k_policy = jax.random.fold_in(k_eval, POLICIES.index(name))
+        entered, path = ph.evaluator(kind)(q_params, k_policy)
         rooms[name] = np.asarray(entered)
         poses[name] = np.asarray(path)
         timings[f"eval_{name}"] = time.perf_counter() - t0
