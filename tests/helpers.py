@@ -41,3 +41,45 @@ def assert_compiles_once(jitted, *calls):
         for args, kwargs in rest:
             jax.block_until_ready(jitted(*args, **kwargs))
     assert count[0] == 0, f"{count[0]} compilations after the first call"
+
+
+def contract_steps(stream, group, params, dtype):
+    """The contract a feature group's GVFs must equal, step by step: `jax.vmap(gtd.update)` over
+    them on the dense features of a `make_stream`-style stream (x, x_next, signals,
+    signals_next, per-step pi, action, mu). Yields (learner state, δ) after each step."""
+    import jax.numpy as jnp
+    import numpy as np
+
+    from curio.core import gtd, tiles
+
+    n = group.num_features
+    p = params
+    learner = jax.vmap(lambda _: gtd.init(n, dtype))(p.gamma)
+    sig, sig_next = stream["signals"], stream["signals_next"]
+    has_terminal = np.asarray(p.terminal) >= 0
+    for t in range(len(stream["action"])):
+        x = tiles.to_dense(jnp.asarray(stream["x"][group.name][t]), n, dtype)
+        x_next = tiles.to_dense(jnp.asarray(stream["x_next"][group.name][t]), n, dtype)
+        gamma = np.where(has_terminal & (sig[t][p.terminal] != 0), 0.0, p.gamma)
+        gamma_next = np.where(has_terminal & (sig_next[t][p.terminal] != 0), 0.0, p.gamma)
+        rho = stream["pi"][t][p.policy, stream["action"][t]] / stream["mu"][t]
+
+        def update(s, c, gm, gn, r, a, b, lam, x=x, x_next=x_next):
+            return gtd.update(
+                s,
+                x=x,
+                x_next=x_next,
+                cumulant=c,
+                gamma=gm,
+                gamma_next=gn,
+                rho=r,
+                alpha=a,
+                beta=b,
+                lam=lam,
+            )
+
+        scalars = [sig_next[t][p.cumulant], gamma, gamma_next, rho]
+        learner, delta = jax.vmap(update)(
+            learner, *[jnp.asarray(v, dtype) for v in scalars], p.alpha, p.beta, p.lam
+        )
+        yield learner, delta

@@ -15,10 +15,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from curio.core import gtd, horde, tiles
+from curio.core import horde
 from curio.core.fast_horde import FastHorde
 from curio.reference.horde import horde_init, horde_update
-from tests.helpers import assert_compiles_once, x64
+from tests.helpers import assert_compiles_once, contract_steps, x64
 
 SIGNALS = ("current", "one", "bump")
 POLICIES = ("rotate", "forward", "idle")
@@ -188,31 +188,8 @@ def test_equals_vmapped_contract_on_dense_features():
     with x64():
         states, infos = scan_fast(FAST.init(jnp.float64), _typed(stream, jnp.float64))
         g = PLAIN.groups[0]
-        p = PLAIN.init(jnp.float64).groups[0].params
-        learner = jax.vmap(lambda _: gtd.init(g.num_features, jnp.float64))(p.gamma)
-        sig, sig_next = stream["signals"], stream["signals_next"]
-        for t in range(T):
-            x = tiles.to_dense(jnp.asarray(stream["x"][g.name][t]), g.num_features, jnp.float64)
-            x_next = tiles.to_dense(
-                jnp.asarray(stream["x_next"][g.name][t]), g.num_features, jnp.float64
-            )
-            gamma = np.where(sig[t][p.terminal] != 0, 0.0, p.gamma)
-            gamma_next = np.where(sig_next[t][p.terminal] != 0, 0.0, p.gamma)
-            rho = stream["pi"][t][p.policy, stream["action"][t]] / stream["mu"][t]
-            learner, delta = jax.vmap(
-                lambda s, c, gm, gn, r, a, b, lam, x=x, x_next=x_next: gtd.update(
-                    s,
-                    x=x,
-                    x_next=x_next,
-                    cumulant=c,
-                    gamma=gm,
-                    gamma_next=gn,
-                    rho=r,
-                    alpha=a,
-                    beta=b,
-                    lam=lam,
-                )
-            )(learner, sig_next[t][p.cumulant], gamma, gamma_next, rho, p.alpha, p.beta, p.lam)
+        params = PLAIN.init(jnp.float64).groups[0].params
+        for t, (learner, delta) in enumerate(contract_steps(stream, g, params, jnp.float64)):
             np.testing.assert_allclose(infos.delta[t][np.asarray(g.questions)], delta, atol=1e-9)
             gs = states.groups[0]
             for got, want in zip(

@@ -11,9 +11,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from curio.core import behavior, gtd, horde, tiles
+from curio.core import behavior, gtd, horde
 from curio.reference.horde import dense, horde_init, horde_update
-from tests.helpers import assert_compiles_once, x64
+from tests.helpers import assert_compiles_once, contract_steps, x64
 
 SIGNALS = ("current", "one", "bump")
 POLICIES = ("rotate", "forward", "idle")  # "idle" has no GVF: its policy_z is -inf
@@ -161,41 +161,10 @@ def test_equals_vmapped_contract_on_dense_features():
     """Each group's update equals jax.vmap(gtd.update) over its GVFs on the dense features."""
     stream = make_stream(7)
     states, infos = run_core(stream, jnp.float32)
-    sig, sig_next = stream["signals"], stream["signals_next"]
-    for g, group in zip(HORDE.groups, HORDE.init().groups, strict=True):
-        p = group.params
-        learner = group.learner
-        n = g.num_features
-        for t in range(T):
-            x = tiles.to_dense(jnp.asarray(stream["x"][g.name][t]), n)
-            x_next = tiles.to_dense(jnp.asarray(stream["x_next"][g.name][t]), n)
-            gamma = np.where((p.terminal >= 0) & (sig[t][p.terminal] != 0), 0.0, p.gamma)
-            gamma_next = np.where((p.terminal >= 0) & (sig_next[t][p.terminal] != 0), 0.0, p.gamma)
-            rho = stream["pi"][t][p.policy, stream["action"][t]] / stream["mu"][t]
-            learner, delta = jax.vmap(
-                lambda s, c, gm, gn, r, a, b, l, x=x, x_next=x_next: gtd.update(
-                    s,
-                    x=x,
-                    x_next=x_next,
-                    cumulant=c,
-                    gamma=gm,
-                    gamma_next=gn,
-                    rho=r,
-                    alpha=a,
-                    beta=b,
-                    lam=l,
-                )
-            )(
-                learner,
-                jnp.asarray(sig_next[t][p.cumulant], jnp.float32),
-                jnp.asarray(gamma, jnp.float32),
-                jnp.asarray(gamma_next, jnp.float32),
-                jnp.asarray(rho, jnp.float32),
-                p.alpha,
-                p.beta,
-                p.lam,
-            )
-            gs = states.groups[HORDE.groups.index(g)]
+    for k, (g, group) in enumerate(zip(HORDE.groups, HORDE.init().groups, strict=True)):
+        steps = contract_steps(stream, g, group.params, jnp.float32)
+        for t, (learner, delta) in enumerate(steps):
+            gs = states.groups[k]
             for got, want in zip(
                 (gs.learner.w[t], gs.learner.h[t], gs.learner.e[t]), learner, strict=True
             ):
