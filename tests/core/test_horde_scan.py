@@ -1,4 +1,5 @@
-"""horde_scan.scan against a lax.scan of Horde.update on the same known stream."""
+"""The replay engines against a lax.scan of Horde.update on the same known stream:
+horde_scan.scan (JAX) and replay_kernel.run (the compiled loop, where Numba is installed)."""
 
 from __future__ import annotations
 
@@ -10,8 +11,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from curio.core import horde_scan
+from curio.experiments import replay_kernel
 from tests.core.test_horde import HORDE, T, _diverge, make_stream
 from tests.helpers import x64
+
+NEEDS_NUMBA = pytest.mark.skipif(not replay_kernel.available(), reason="needs numba")
+ENGINES = pytest.mark.parametrize("engine", ["scan", pytest.param("compiled", marks=NEEDS_NUMBA)])
 
 
 def rows(stream):
@@ -38,14 +43,16 @@ def by_scan(state, stream, pi):
     return horde_scan.scan(HORDE, state, stream, pi)
 
 
-def both(stream, dtype, state=None, unroll=4):
+def both(stream, dtype, state=None, unroll=4, engine="scan"):
     stream = jax.tree.map(
         lambda v: jnp.asarray(v, jnp.int32 if v.dtype.kind == "i" else dtype), stream
     )
     state = HORDE.init(dtype) if state is None else state
     want = jax.device_get(by_update(state, stream))
     flat = rows(stream)
-    if unroll == 4:  # the default, compiled once for every example
+    if engine == "compiled":
+        got = replay_kernel.run(HORDE, state, flat, stream["pi"])
+    elif unroll == 4:  # the default, compiled once for every example
         got = by_scan(state, flat, stream["pi"])
     else:
         got = horde_scan.scan(HORDE, state, flat, stream["pi"], unroll=unroll)
@@ -67,19 +74,22 @@ def assert_same(got, want, rtol):
             np.testing.assert_array_equal(a, b)
 
 
+@ENGINES
 @settings(max_examples=25, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), stochastic=st.booleans(), bad=st.booleans())
-def test_equals_horde_update_float64(seed, stochastic, bad):
+def test_equals_horde_update_float64(engine, seed, stochastic, bad):
     # per-step target policies, repeated indices, bumps (γ = 0), ρ = 0 steps that cut traces, and
     # with `bad` a non-finite reading and a μ of 0 that must be skipped
+    stream = make_stream(seed, stochastic=stochastic, bad=bad)
     with x64():
-        assert_same(*both(make_stream(seed, stochastic=stochastic, bad=bad), jnp.float64), 1e-10)
+        assert_same(*both(stream, jnp.float64, engine=engine), 1e-10)
 
 
+@ENGINES
 @settings(max_examples=15, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), bad=st.booleans())
-def test_equals_horde_update_float32(seed, bad):
-    assert_same(*both(make_stream(seed, bad=bad), jnp.float32), 1e-4)
+def test_equals_horde_update_float32(engine, seed, bad):
+    assert_same(*both(make_stream(seed, bad=bad), jnp.float32, engine=engine), 1e-4)
 
 
 @pytest.mark.parametrize("unroll", [1, 2, 4, 5])
@@ -89,30 +99,33 @@ def test_any_unroll_gives_the_same_steps(unroll):
         assert_same(*both(make_stream(3), jnp.float64, unroll=unroll), 1e-10)
 
 
-def test_a_nan_mu_is_skipped_and_cuts_the_traces():
+@ENGINES
+def test_a_nan_mu_is_skipped_and_cuts_the_traces(engine):
     stream = make_stream(4)
     stream["mu"] = stream["mu"].copy()
     stream["mu"][2] = np.nan  # the log marks a transition not to learn from with a NaN μ
     with x64():
-        got, want = both(stream, jnp.float64)
+        got, want = both(stream, jnp.float64, engine=engine)
     assert_same(got, want, 1e-10)
     with x64():
-        (learned, _), _ = both(make_stream(4), jnp.float64)
+        (learned, _), _ = both(make_stream(4), jnp.float64, engine=engine)
     # the skip changed what was learned (δ itself does not depend on μ, so it is still reported)
     assert np.all(np.isfinite(got[1][2]))
     assert not np.allclose(got[0].groups[0].learner.w, learned.groups[0].learner.w)
 
 
-def test_a_diverged_learner_stays_diverged_and_untouched():
+@ENGINES
+def test_a_diverged_learner_stays_diverged_and_untouched(engine):
     stream = make_stream(12)
     state = _diverge(HORDE.init(), HORDE.names.index("rot"))
-    got, want = both(stream, jnp.float32, state=state)
+    got, want = both(stream, jnp.float32, state=state, engine=engine)
     assert_same(got, want, 1e-4)
     flags = np.concatenate([gs.diverged for gs in got[0].groups])
     assert flags.sum() == 1  # only "rot", and every other learner learned on
 
 
-def test_a_learner_that_overflows_is_flagged_on_its_next_step():
+@ENGINES
+def test_a_learner_that_overflows_is_flagged_on_its_next_step(engine):
     stream = make_stream(13)
     state = HORDE.init()
     group = state.groups[0]
@@ -120,9 +133,18 @@ def test_a_learner_that_overflows_is_flagged_on_its_next_step():
     state = state._replace(
         groups=(group._replace(learner=group.learner._replace(w=w)), *state.groups[1:])
     )
-    got, want = both(stream, jnp.float32, state=state)
+    got, want = both(stream, jnp.float32, state=state, engine=engine)
     assert_same(got, want, 1e-4)
     assert bool(got[0].groups[0].diverged[0])
+
+
+@NEEDS_NUMBA
+def test_the_compiled_loop_leaves_the_callers_state_as_it_was():
+    state = jax.device_get(HORDE.init())
+    before = [np.array(leaf) for leaf in jax.tree.leaves(state)]
+    both(make_stream(5), np.float32, state=state, engine="compiled")
+    for a, b in zip(before, jax.tree.leaves(state), strict=True):
+        np.testing.assert_array_equal(a, b)
 
 
 def test_bad_streams_name_what_is_wrong():
