@@ -319,11 +319,9 @@ def replay(
         from curio.experiments import replay_kernel
 
         stream, (_, final) = _split_last(xs)
-        deltas = None
+        deltas = np.zeros((0, h.num_gvfs), np.float32)
         if stream is not None:
             state, deltas = replay_kernel.run(h, state, stream, pi)
-        if deltas is None:
-            deltas = np.zeros((0, h.num_gvfs), np.float32)
         state, d_last, last = final_step(state, final)
         return state, deltas if keep_delta else None, d_last, last
 
