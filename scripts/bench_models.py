@@ -5,9 +5,10 @@ Figures (median of `--repeats` calls after a warm-up call that compiles):
 
 - `train_step` (members K, dream H): `Learner.train_step` on 32 transitions, ms;
 - `model_step`, `imitation_step`: the pre-training steps, ms;
-- `curious phase`: the rooms experiment's jitted chunk, each decision stepping `--worlds`
-  worlds `action_repeat` times, adding to the replay, computing the on-line reward and taking
-  one `train_step`; decisions/s and world steps/s.
+- `curious phase`: the rooms experiment's jitted chunk, each update taking
+  `--per-update` decisions in `--worlds` worlds (each decision `action_repeat` world steps,
+  into the replay, its on-line reward computed) and then one `train_step`; updates/s,
+  decisions/s and world steps/s. The defaults are the shipped config's.
 
 Usage:
   python scripts/bench_models.py [--repeats 20] [--markdown FILE]
@@ -29,6 +30,8 @@ from bench_horde import heading
 
 from curio.experiments import rooms
 from curio.models import Learner, LearnerConfig, replay
+
+CONFIG = os.path.join(os.path.dirname(__file__), "..", "configs", "curious_rooms.toml")
 
 
 def _batch(key, b=32):
@@ -56,8 +59,17 @@ def _median_ms(fn, repeats):
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--repeats", type=int, default=20)
-    parser.add_argument("--worlds", type=int, default=8, help="worlds of the curious phase")
-    parser.add_argument("--decisions", type=int, default=50, help="decisions per timed chunk")
+    shipped = rooms.load_config(CONFIG).curiosity
+    parser.add_argument(
+        "--worlds", type=int, default=shipped.worlds, help="worlds of the curious phase"
+    )
+    parser.add_argument(
+        "--per-update",
+        type=int,
+        default=shipped.decisions_per_update,
+        help="decisions in every world before each update",
+    )
+    parser.add_argument("--updates", type=int, default=20, help="updates per timed chunk")
     parser.add_argument("--markdown", help="append the table to this file")
     args = parser.parse_args(argv)
 
@@ -83,7 +95,9 @@ def main(argv=None) -> int:
     config = rooms._with_world_speeds(
         rooms.RoomsConfig(
             learner=LearnerConfig(members=5),
-            curiosity=rooms.CuriosityConfig(worlds=args.worlds),
+            curiosity=rooms.CuriosityConfig(
+                worlds=args.worlds, decisions_per_update=args.per_update
+            ),
         )
     )
     phases = rooms._Phases(config)
@@ -91,14 +105,15 @@ def main(argv=None) -> int:
     fresh = jax.vmap(phases.env_fixed.reset)(jax.random.split(key, args.worlds))
     carry = (learner.init(key), replay.init(128), fresh, jnp.zeros((args.worlds, 2)))
     chunk = phases.curious_chunk(learner)
-    ms = _median_ms(lambda: chunk(carry, 0, key, fresh, args.decisions), max(3, args.repeats // 4))
-    per_s = args.decisions / (ms / 1000)
+    ms = _median_ms(lambda: chunk(carry, 0, key, fresh, args.updates), max(3, args.repeats // 4))
+    updates_s = args.updates / (ms / 1000)
+    per_s = updates_s * args.per_update  # decisions a second in each world
     steps = per_s * args.worlds * config.world.action_repeat
     rows.append(
         (
-            f"curious phase, {args.worlds} worlds",
-            f"{per_s:.1f} decisions/s = {steps:.0f} world steps/s "
-            f"({per_s * config.world.decision_seconds:.1f}× real time per world)",
+            f"curious phase, {args.worlds} worlds, {args.per_update} decisions an update",
+            f"{updates_s:.1f} updates/s, {per_s:.0f} decisions/s a world = {steps:.0f} world "
+            f"steps/s ({per_s * config.world.decision_seconds:.1f}× real time per world)",
         )
     )
 

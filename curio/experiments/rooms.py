@@ -152,13 +152,21 @@ class PretrainConfig:
 class CuriosityConfig:
     """The curious phase.
 
+    An update is the paper's epoch: `decisions_per_update` decisions in every world, each into
+    the replay, then one training step. The worlds go back to the start pose after every
+    `reset_every` updates, so each world's stretch between resets is one run from the start,
+    `reset_every × decisions_per_update` decisions long, and its rooms entered are counted as
+    the paper counted them ("reset to an initial starting position every 100 epochs for a
+    total of 16 runs").
+
     Attributes:
-      updates: decisions (one training step each) of every curious learner (1,600).
+      updates: training steps of every curious learner (the paper's 1,600 epochs).
       memories: the on-line replay's size (128).
       worlds: worlds acting at once, all filling the one replay.
       epsilon: ε of the behaviour while learning.
-      reset_every: decisions between resets to the start pose.
-      chunk: decisions per jitted call (a progress line after each).
+      reset_every: updates between resets to the start pose (the paper's 100 epochs).
+      decisions_per_update: decisions in every world before each update.
+      chunk: updates per jitted call (a progress line after each).
     """
 
     updates: int = 1600
@@ -166,7 +174,18 @@ class CuriosityConfig:
     worlds: int = 8
     epsilon: float = 0.1
     reset_every: int = 800
+    decisions_per_update: int = 1
     chunk: int = 200
+
+    @property
+    def run_decisions(self) -> int:
+        """Decisions of one run: a world's stretch from one reset to the next."""
+        return self.reset_every * self.decisions_per_update
+
+    @property
+    def runs(self) -> int:
+        """Complete runs in the curious phase, over all worlds."""
+        return (self.updates // self.reset_every) * self.worlds
 
 
 @dataclasses.dataclass(frozen=True)
@@ -248,6 +267,7 @@ _RANGES: dict[str, dict[str, tuple]] = {
         "worlds": (1, 4096),
         "epsilon": (0.0, 1.0),
         "reset_every": (1, None),
+        "decisions_per_update": (1, 10_000),
         "chunk": (1, None),
     },
     "learner": {
@@ -834,11 +854,18 @@ class _Phases:
         return _updates(self._imitation_step, state, key, steps, memory)
 
     def curious_chunk(self, learner: Learner):
-        """The curious phase's chunk for `learner`: a loop of one jitted decision each.
+        """The curious phase's chunk for `learner`: a loop of one jitted update each.
 
-        A decision: ε-greedy actions in every world, `action_repeat` world steps, the new
-        transitions into the replay, their on-line reward into the running std, and one
-        `train_step` on a batch sampled from the replay (compiled once per learner).
+        An update: `decisions_per_update` decisions, each ε-greedy actions in every world,
+        `action_repeat` world steps, the new transitions into the replay and their on-line
+        reward into the running std; then one `train_step` on a batch sampled from the replay
+        (compiled once per learner). After every `reset_every` updates the worlds go back to
+        the start pose at rest and the running return restarts.
+
+        Returns:
+          `chunk(carry, start, key, fresh, length) -> (carry, series)`, where `series` holds,
+          per update, the `TrainInfo`, the mean on-line reward of its decisions, the rooms
+          entered (mean over worlds) and the rooms entered in each world [W] (before a reset).
         """
         if id(learner) in self._curious:
             return self._curious[id(learner)]
@@ -848,13 +875,12 @@ class _Phases:
         def chunk(carry, start, key, fresh, length: int):
             outs = []
             for t in range(start, start + length):
-                carry, out = decide(carry, jnp.int32(t), key, fresh)
+                carry, out = update(carry, jnp.int32(t), key, fresh)
                 outs.append(out)
             return carry, jax.tree.map(lambda *xs: jnp.stack(xs), *outs)
 
-        def decide(c, t, key, fresh):
+        def decide(c, k_act):
             lstate, memory, states, speeds = c
-            k_act, k_sample, k_train = jax.random.split(jax.random.fold_in(key, t), 3)
             images = states.obs["image"]
             q = learner.q_values(lstate.q, images, speeds)
             a = dqn.epsilon_greedy(k_act, q, cc.epsilon)
@@ -871,20 +897,30 @@ class _Phases:
             memory = replay.add(memory, step)
             online = learner.reward(lstate.model, step)
             lstate = learner.observe(lstate, online)
+            return (lstate, memory, new_states, new_speeds), jnp.mean(online)
+
+        def update(c, t, key, fresh):
+            k_act, k_sample, k_train = jax.random.split(jax.random.fold_in(key, t), 3)
+            if cc.decisions_per_update == 1:  # no loop: convolutions in a loop are slower
+                c, online = decide(c, k_act)
+            else:
+                keys = jax.random.split(k_act, cc.decisions_per_update)
+                c, online = jax.lax.scan(decide, c, keys)
+                online = jnp.mean(online)
+            lstate, memory, states, speeds = c
             lstate, info = learner.train_step(lstate, replay.sample(k_sample, memory, bs), k_train)
-            entered = jnp.mean(jnp.sum(new_states.pipeline_state.rooms_entered, axis=-1))
+            entered = jnp.sum(states.pipeline_state.rooms_entered, axis=-1)
             reset = (t + 1) % cc.reset_every == 0
-            new_states = jax.tree.map(lambda f, s: jnp.where(reset, f, s), fresh, new_states)
-            new_speeds = jnp.where(reset, 0.0, new_speeds)
+            states = jax.tree.map(lambda f, s: jnp.where(reset, f, s), fresh, states)
+            speeds = jnp.where(reset, 0.0, speeds)
             rs = lstate.reward_std
             lstate = lstate._replace(reward_std=rs._replace(ret=jnp.where(reset, 0.0, rs.ret)))
-            out = (info, jnp.mean(online), entered)
-            return (lstate, memory, new_states, new_speeds), out
+            out = (info, online, jnp.mean(entered.astype(jnp.float32)), entered)
+            return (lstate, memory, states, speeds), out
 
-        decide = jax.jit(decide)
-        fn = chunk
-        self._curious[id(learner)] = fn
-        return fn
+        update = jax.jit(update)
+        self._curious[id(learner)] = chunk
+        return chunk
 
     def evaluator(self, kind: str):
         """The jitted evaluation of a kind of policy: `random`, `demonstrator` or `q`."""
@@ -963,6 +999,12 @@ def _flat(batch):
 def _join(a, b):
     """Two batches as one, a's then b's."""
     return jax.tree.map(lambda x, y: jnp.concatenate([x, y]), a, b)
+
+
+def _runs_rooms(per_world: np.ndarray, reset_every: int) -> np.ndarray:
+    """Rooms entered in each complete run of the curious phase: the counts at the update before
+    each reset, from per-update counts [U, W], as int [runs · W] (run-major)."""
+    return np.asarray(per_world)[reset_every - 1 :: reset_every].reshape(-1).astype(int)
 
 
 def _concat(parts):
@@ -1112,6 +1154,7 @@ def run(
     }
     trained: dict[str, LearnerState] = {"imitation": pretrained}
     curves: dict[str, dict[str, np.ndarray]] = {}
+    learning_rooms: dict[str, np.ndarray] = {}  # rooms entered in each run of the curious phase
     fresh_worlds = jax.vmap(ph.env_fixed.reset)(jax.random.split(k_cur, cc.worlds))
     for index, (name, (lrn, start)) in enumerate(starts.items()):
         if name not in wanted:
@@ -1131,8 +1174,15 @@ def run(
             carry, series = chunk(carry, t, k_run, fresh_worlds, length)
             parts.append(jax.device_get(series))
             t += length
-            _log(progress, f"{name}: {t}/{cc.updates} decisions, {time.perf_counter() - t0:.0f} s")
-        (info, online, entered) = _concat(parts)
+            so_far = _runs_rooms(_concat(parts)[3], cc.reset_every)
+            _log(
+                progress,
+                f"{name}: {t}/{cc.updates} updates ({t * cc.decisions_per_update} decisions), "
+                f"{len(so_far)} runs done, {np.mean(so_far) if len(so_far) else 0:.2f} rooms "
+                f"entered a run; {time.perf_counter() - t0:.0f} s",
+            )
+        (info, online, entered, per_world) = _concat(parts)
+        learning_rooms[name] = _runs_rooms(per_world, cc.reset_every)
         trained[name] = carry[0]
         curves[name] = {
             "ae_loss": info.ae_loss,
@@ -1181,6 +1231,7 @@ def run(
         agreement,
         demo_rooms,
         timings,
+        learning_rooms,
     )
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
     np.savez_compressed(
@@ -1192,32 +1243,70 @@ def run(
         imitation_loss=imit_loss,
         **{f"{p}_{k}": v for p, c in curves.items() for k, v in c.items()},
         **{f"rooms_{p}": v for p, v in rooms.items()},
+        **{f"rooms_while_learning_{p}": v for p, v in learning_rooms.items()},
     )
     _plots(out, config, ae_train, ae_test, test_at, imit_loss, curves, rooms, poses, metrics)
     _log(progress, f"done in {timings['total']:.0f} s")
     return metrics
 
 
+def _rooms_entry(counts: np.ndarray, p0: float | None) -> dict[str, Any]:
+    """metrics.json's summary of rooms entered per run; the z-test only with a rate `p0`."""
+    c = np.asarray(counts)
+    if len(c) == 0:
+        return {
+            "mean": None,
+            "sd": None,
+            "runs": 0,
+            "p_value_vs_random": None,
+            "z_vs_random": None,
+            "rate": None,
+            "per_run": [],
+        }
+    entry: dict[str, Any] = {
+        "mean": float(c.mean()),
+        "sd": float(c.std(ddof=1)) if len(c) > 1 else 0.0,
+        "runs": len(c),
+        "p_value_vs_random": None,
+        "z_vs_random": None,
+        "rate": float(c.sum() / (NUM_ROOMS * len(c))),
+        "per_run": c.astype(int).tolist(),
+    }
+    if p0 is not None:
+        z, p = z_test(int(c.sum()), NUM_ROOMS * len(c), p0)
+        entry["p_value_vs_random"] = p
+        entry["z_vs_random"] = z if math.isfinite(z) else str(z)
+    return entry
+
+
 def _metrics(
-    config, rooms, ae_train, fm_train, ae_test, imit_loss, curves, agreement, demo_rooms, timings
+    config,
+    rooms,
+    ae_train,
+    fm_train,
+    ae_test,
+    imit_loss,
+    curves,
+    agreement,
+    demo_rooms,
+    timings,
+    learning_rooms,
 ):
     runs = config.evaluation.runs
-    out: dict[str, Any] = {"rooms": {}}
     counts = {p: np.sum(r, axis=-1) for p, r in rooms.items()}
     p0 = float(counts["random"].sum() / (NUM_ROOMS * runs)) if "random" in counts else 0.5
-    for policy, c in counts.items():
-        z, p = z_test(int(c.sum()), NUM_ROOMS * runs, p0)
-        out["rooms"][policy] = {
-            "mean": float(c.mean()),
-            "sd": float(c.std(ddof=1)) if len(c) > 1 else 0.0,
-            "runs": len(c),
-            "p_value_vs_random": p,
-            "z_vs_random": z if math.isfinite(z) else str(z),
-            "rate": float(c.sum() / (NUM_ROOMS * len(c))),
-            "per_run": c.astype(int).tolist(),
-        }
+    out: dict[str, Any] = {"rooms": {p: _rooms_entry(c, p0) for p, c in counts.items()}}
     out["random_rate"] = p0
     out["paper_M_reached"] = {p: bool(v["mean"] >= 4.75) for p, v in out["rooms"].items()}
+    # the paper's own count: the runs of the curious phase itself; tested against random's
+    # rate only when a run lasts as long as an evaluation run
+    w, cc = config.world, config.curiosity
+    same_length = cc.run_decisions == w.decisions(config.evaluation.seconds)
+    out["rooms_while_learning"] = {
+        p: _rooms_entry(c, p0 if same_length and "random" in counts else None)
+        for p, c in learning_rooms.items()
+    }
+    out["rooms_while_learning_seconds"] = cc.run_decisions * w.decision_seconds
 
     def last(x, n=100):
         x = np.asarray(x)
@@ -1237,11 +1326,9 @@ def _metrics(
         final[f"{policy}_prediction_error"] = last(c["fm_loss"])
         final[f"{policy}_ae_loss"] = last(c["ae_loss"])
         final[f"{policy}_reward"] = last(c["reward"])
-        final[f"{policy}_rooms_entered_while_learning"] = float(np.max(c["rooms_entered"]))
         if config.dream_learner().dream_horizon and policy == "dream":
             final["dream_imagined_reward"] = last(c["dream_reward"])
     out["final"] = final
-    w = config.world
     out["settings"] = {
         "decision_seconds": w.decision_seconds,
         "eval_seconds": config.evaluation.seconds,
@@ -1295,25 +1382,46 @@ def _plots(out, config, ae_train, ae_test, test_at, imit_loss, curves, rooms, po
 
     fig, ax = plt.subplots(figsize=(7, 3.8))
     names = list(metrics["rooms"])
-    means = [metrics["rooms"][n]["mean"] for n in names]
-    sds = [metrics["rooms"][n]["sd"] for n in names]
-    ax.bar(names, means, yerr=sds, capsize=4, color="tab:blue")
+    x = np.arange(len(names))
+    learning = metrics["rooms_while_learning"]
+    width = 0.4 if any(learning.get(n, {}).get("runs") for n in names) else 0.8
+    for offset, label, table, color in (
+        (0.0, "evaluation (learning off)", metrics["rooms"], "tab:blue"),
+        (width, "the curious phase's own runs", learning, "tab:orange"),
+    ):
+        for i, n in enumerate(names):
+            entry = table.get(n)
+            if not entry or not entry["runs"]:
+                continue
+            ax.bar(
+                x[i] + offset,
+                entry["mean"],
+                width,
+                yerr=entry["sd"],
+                capsize=3,
+                color=color,
+                label=label if label else None,
+            )
+            label = None
+            if entry["p_value_vs_random"] is not None:
+                ax.text(
+                    x[i] + offset,
+                    entry["mean"] + 0.1,
+                    f"p={entry['p_value_vs_random']:.2g}",
+                    ha="center",
+                    fontsize=6,
+                )
     ax.axhline(4.75, color="tab:red", ls="--", label="paper, M = 4.75")
-    for i, n in enumerate(names):
-        ax.text(
-            i,
-            means[i] + 0.1,
-            f"p={metrics['rooms'][n]['p_value_vs_random']:.2g}",
-            ha="center",
-            fontsize=7,
-        )
+    ax.set_xticks(x + (width / 2 if width < 0.8 else 0.0), names)
+    cc = config.curiosity
     ax.set(
         ylim=(0, 6.5),
         ylabel="rooms entered of 6",
-        title=f"{config.evaluation.runs} runs of {config.evaluation.seconds:.0f} s per policy",
+        title=f"{config.evaluation.runs} runs of {config.evaluation.seconds:.0f} s per policy; "
+        f"while learning, {cc.runs} runs of {metrics['rooms_while_learning_seconds']:.0f} s",
     )
     ax.tick_params(axis="x", rotation=20)
-    ax.legend(loc="upper left")
+    ax.legend(loc="upper right", fontsize=8)
     save(fig, "rooms.png")
 
     from curio.envs.rooms import rooms_layout

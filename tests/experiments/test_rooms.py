@@ -45,7 +45,8 @@ updates = 8
 worlds = 2
 memories = 16
 chunk = 4
-reset_every = 6
+reset_every = 4
+decisions_per_update = 5
 [learner]
 code_size = 8
 members = 2
@@ -72,6 +73,11 @@ def test_the_shipped_config_loads_with_the_papers_numbers():
     assert config.learner.code_size == 32 and config.evaluation.runs == 16
     assert config.dream_learner().dream_horizon > 0 and config.dream_learner().members >= 2
     assert set(config.evaluation.policies) == set(rooms.POLICIES)
+    # the paper's 1,600 epochs with a reset every 100: 16 runs from the start, each as long as
+    # an evaluation run
+    assert config.curiosity.updates == 1600 and config.curiosity.reset_every == 100
+    assert config.curiosity.runs == 16
+    assert config.curiosity.run_decisions == config.world.decisions(config.evaluation.seconds)
 
 
 @pytest.mark.parametrize(
@@ -267,12 +273,16 @@ def _phases(config: rooms.RoomsConfig) -> rooms._Phases:
     return rooms._Phases(config)
 
 
+@pytest.mark.parametrize(("per_update", "reset_every"), [(1, 6), (3, 2)])
 def test_the_curious_phase_keeps_the_real_successor_at_a_reset_and_rewards_what_was_taken(
-    tmp_path,
+    tmp_path, per_update, reset_every
 ):
     config = rooms._with_world_speeds(rooms.load_config(_write(tmp_path, TINY)))
-    cc = config.curiosity  # 2 worlds, a ring of 16, a reset after every 6 decisions
-    phases = _phases(config)
+    # 2 worlds; a reset after 6 decisions, in updates of 1 or 3 decisions; room for them all
+    cc = dataclasses.replace(
+        config.curiosity, decisions_per_update=per_update, reset_every=reset_every, memories=32
+    )
+    phases = _phases(dataclasses.replace(config, curiosity=cc))
     env, learner = phases.env_fixed, _StubLearner()
     zero = jnp.zeros(())
     start = LearnerState(
@@ -281,13 +291,15 @@ def test_the_curious_phase_keeps_the_real_successor_at_a_reset_and_rewards_what_
     fresh = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(1), cc.worlds))
     chunk = phases.curious_chunk(learner)
     carry = (start, replay.init(cc.memories), fresh, jnp.zeros((cc.worlds, 2)))
-    n = cc.reset_every
-    carry, (_, online, _) = chunk(carry, 0, jax.random.PRNGKey(2), fresh, n)
-    # the decision after which the worlds were reset started its return afresh
+    carry, (_, online, _, entered) = chunk(carry, 0, jax.random.PRNGKey(2), fresh, reset_every)
+    assert entered.shape == (reset_every, cc.worlds)
+    # the update after which the worlds were reset started the return afresh
     np.testing.assert_array_equal(carry[0].reward_std.ret, 0.0)
-    carry, (_, online_after, _) = chunk(carry, n, jax.random.PRNGKey(2), fresh, 1)
-    w = cc.worlds
-    memory = jax.tree.map(lambda x: x[: (n + 1) * w].reshape(n + 1, w, *x.shape[1:]), carry[1].data)
+    carry, (_, online_after, _, _) = chunk(carry, reset_every, jax.random.PRNGKey(2), fresh, 1)
+    n, w = cc.run_decisions, cc.worlds  # 6 decisions to the reset, then one more update
+    stored = (n + per_update) * w
+    assert int(carry[1].size) == stored
+    memory = jax.tree.map(lambda x: x[:stored].reshape(-1, w, *x.shape[1:]), carry[1].data)
 
     # replaying the actions taken from the start: the transition stored at the reset holds the
     # frame and speeds its action led to, and the next decision starts from the start at rest
@@ -302,9 +314,17 @@ def test_the_curious_phase_keeps_the_real_successor_at_a_reset_and_rewards_what_
     assert np.any(memory.next_image[n - 1] != fresh.obs["image"])  # it had moved
     np.testing.assert_array_equal(memory.image[n], fresh.obs["image"])
     np.testing.assert_array_equal(memory.speeds[n], 0.0)
-    # the on-line reward (the one the running std follows) is that of the transition just taken
+    # the on-line reward (the one the running std follows) is that of the transitions just
+    # taken: an update's is the mean of its decisions'
     per_step = jax.vmap(lambda b: jnp.mean(learner.reward(None, b)))(memory)
-    np.testing.assert_allclose([*online, *online_after], per_step, rtol=1e-6)
+    per_update_mean = np.asarray(per_step).reshape(-1, per_update).mean(1)
+    np.testing.assert_allclose([*online, *online_after], per_update_mean, rtol=1e-6)
+
+
+def test_rooms_entered_while_learning_are_counted_once_per_run_before_its_reset():
+    # 2 worlds, a reset after every 3 updates; the counts only grow within a run
+    per_world = np.array([[0, 1], [1, 1], [2, 3], [0, 0], [0, 1], [1, 1], [1, 0]])
+    np.testing.assert_array_equal(rooms._runs_rooms(per_world, 3), [2, 3, 1, 1])
 
 
 def _imitation_agreement(seed, updates, *, worlds=None, seconds=None):
@@ -381,7 +401,14 @@ def test_end_to_end_on_a_tiny_config(tmp_path, capsys):
     # 10 imitation updates, then one DAgger round of 3
     assert curves["imitation_loss"].shape == (13,) and curves["ae_train"].shape == (10,)
     assert len(metrics["final"]["dagger_on_policy_agreement"]) == 1
-    assert curves["imitation_curiosity_q_loss"].shape == (8,)
+    assert curves["imitation_curiosity_q_loss"].shape == (8,)  # per update
+    # the curious phase's own runs: 2 worlds × 8 updates / reset every 4 = 4 runs, each 20
+    # decisions (2.4 s), as long as an evaluation run, so tested against random's rate
+    learning = metrics["rooms_while_learning"]["imitation_curiosity"]
+    assert learning["runs"] == 4 and len(learning["per_run"]) == 4
+    assert 0 <= learning["p_value_vs_random"] <= 1
+    assert metrics["rooms_while_learning_seconds"] == pytest.approx(2.4)
+    assert curves["rooms_while_learning_imitation_curiosity"].shape == (4,)
 
     # the checkpoints restore identical models
     config = rooms._with_world_speeds(rooms.load_config(config_path))
