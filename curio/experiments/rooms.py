@@ -1339,6 +1339,68 @@ def _metrics(
     return out
 
 
+def _save(fig, path) -> None:
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _rooms_plot(out, config, metrics) -> None:
+    """`rooms.png`: rooms entered per policy, in the evaluation and in the curious phase's runs."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 3.8))
+    names = list(metrics["rooms"])
+    x = np.arange(len(names))
+    learning = metrics["rooms_while_learning"]
+    width = 0.4
+    both = {n: bool(learning.get(n, {}).get("runs")) for n in names}  # two bars side by side
+    for side, label, table, color in (
+        (-1, "evaluation (learning off)", metrics["rooms"], "tab:blue"),
+        (1, "the curious phase's own runs", learning, "tab:orange"),
+    ):
+        for i, n in enumerate(names):
+            entry = table.get(n)
+            if not entry or not entry["runs"]:
+                continue
+            offset = side * width / 2 if both[n] else 0.0
+            ax.bar(
+                x[i] + offset,
+                entry["mean"],
+                width,
+                yerr=entry["sd"],
+                capsize=3,
+                color=color,
+                label=label if label else None,
+            )
+            label = None
+            if entry["p_value_vs_random"] is not None:
+                ax.text(
+                    x[i] + offset,
+                    entry["mean"] + 0.1,
+                    f"p={entry['p_value_vs_random']:.2g}",
+                    ha="center",
+                    fontsize=6,
+                )
+    ax.axhline(4.75, color="tab:red", ls="--", label="paper, M = 4.75")
+    ax.set_xticks(x, names)
+    cc = config.curiosity
+    ax.set(
+        ylim=(0, 6.5),
+        ylabel="rooms entered of 6",
+        title=f"{config.evaluation.runs} runs of {config.evaluation.seconds:.0f} s per policy; "
+        f"while learning, {cc.runs} runs of {metrics['rooms_while_learning_seconds']:.0f} s",
+    )
+    ax.tick_params(axis="x", rotation=20)
+    ax.legend(loc="upper right", fontsize=8)
+    _save(fig, pathlib.Path(out) / "rooms.png")
+
+
 def _plots(out, config, ae_train, ae_test, test_at, imit_loss, curves, rooms, poses, metrics):
     import matplotlib
 
@@ -1346,9 +1408,7 @@ def _plots(out, config, ae_train, ae_test, test_at, imit_loss, curves, rooms, po
     import matplotlib.pyplot as plt
 
     def save(fig, name):
-        fig.tight_layout()
-        fig.savefig(out / name, dpi=110)
-        plt.close(fig)
+        _save(fig, out / name)
 
     window = 100
     fig, ax = plt.subplots(figsize=(6, 3.5))
@@ -1380,49 +1440,7 @@ def _plots(out, config, ae_train, ae_test, test_at, imit_loss, curves, rooms, po
             ax.legend()
         save(fig, name)
 
-    fig, ax = plt.subplots(figsize=(7, 3.8))
-    names = list(metrics["rooms"])
-    x = np.arange(len(names))
-    learning = metrics["rooms_while_learning"]
-    width = 0.4 if any(learning.get(n, {}).get("runs") for n in names) else 0.8
-    for offset, label, table, color in (
-        (0.0, "evaluation (learning off)", metrics["rooms"], "tab:blue"),
-        (width, "the curious phase's own runs", learning, "tab:orange"),
-    ):
-        for i, n in enumerate(names):
-            entry = table.get(n)
-            if not entry or not entry["runs"]:
-                continue
-            ax.bar(
-                x[i] + offset,
-                entry["mean"],
-                width,
-                yerr=entry["sd"],
-                capsize=3,
-                color=color,
-                label=label if label else None,
-            )
-            label = None
-            if entry["p_value_vs_random"] is not None:
-                ax.text(
-                    x[i] + offset,
-                    entry["mean"] + 0.1,
-                    f"p={entry['p_value_vs_random']:.2g}",
-                    ha="center",
-                    fontsize=6,
-                )
-    ax.axhline(4.75, color="tab:red", ls="--", label="paper, M = 4.75")
-    ax.set_xticks(x + (width / 2 if width < 0.8 else 0.0), names)
-    cc = config.curiosity
-    ax.set(
-        ylim=(0, 6.5),
-        ylabel="rooms entered of 6",
-        title=f"{config.evaluation.runs} runs of {config.evaluation.seconds:.0f} s per policy; "
-        f"while learning, {cc.runs} runs of {metrics['rooms_while_learning_seconds']:.0f} s",
-    )
-    ax.tick_params(axis="x", rotation=20)
-    ax.legend(loc="upper right", fontsize=8)
-    save(fig, "rooms.png")
+    _rooms_plot(out, config, metrics)
 
     from curio.envs.rooms import rooms_layout
 
