@@ -111,7 +111,8 @@ def main(argv=None) -> int:
     steps = per_s * args.worlds * config.world.action_repeat
     rows.append(
         (
-            f"curious phase, {args.worlds} worlds, {args.per_update} decisions an update",
+            f"curious phase, {args.worlds} world{'s' * (args.worlds != 1)}, "
+            f"{args.per_update} decision{'s' * (args.per_update != 1)} an update",
             f"{updates_s:.1f} updates/s, {per_s:.0f} decisions/s a world = {steps:.0f} world "
             f"steps/s ({per_s * config.world.decision_seconds:.1f}× real time per world)",
         )
