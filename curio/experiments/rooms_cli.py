@@ -72,9 +72,19 @@ def _run(args: argparse.Namespace) -> int:
     except ValueError as err:
         print(f"curio rooms: {err}", file=sys.stderr)
         return 2
-    print(f"  {'policy':<20} {'rooms of 6':>12} {'p vs random':>12}")
+    seconds = metrics["rooms_while_learning_seconds"]
+    print(
+        f"  {'policy':<20} {'rooms of 6':>12} {'p vs random':>12}   while learning "
+        f"({config.curiosity.runs} runs of {seconds:.0f} s)"
+    )
     for name, m in metrics["rooms"].items():
-        print(f"  {name:<20} {m['mean']:5.2f} ± {m['sd']:4.2f} {m['p_value_vs_random']:12.3g}")
+        line = f"  {name:<20} {m['mean']:5.2f} ± {m['sd']:4.2f} {m['p_value_vs_random']:12.3g}"
+        learning = metrics["rooms_while_learning"].get(name)
+        if learning and learning["runs"]:
+            line += f"   {learning['mean']:5.2f} ± {learning['sd']:4.2f}"
+            if learning["p_value_vs_random"] is not None:
+                line += f" (p {learning['p_value_vs_random']:.3g})"
+        print(line)
     print(f"Random rate {metrics['random_rate']:.3f}; paper's M = 4.75 of 6")
     print(f"Figures and metrics in {args.out}; {metrics['timings_s']['total']:.0f} s")
     return 0

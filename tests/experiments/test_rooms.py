@@ -375,6 +375,12 @@ def test_end_to_end_on_a_tiny_config(tmp_path, capsys):
     out = tmp_path / "run"
     assert cli.main(["rooms", "--config", str(config_path), "--out", str(out), "--quiet"]) == 0
     metrics = json.loads((out / "metrics.json").read_text())
+    # the summary gives both counts: the curious policy's own runs beside its evaluation
+    lines = capsys.readouterr().out.splitlines()
+    printed = {ln.split()[0]: ln for ln in lines if ln.split() and ln.split()[0] in rooms.POLICIES}
+    learning = metrics["rooms_while_learning"]["imitation_curiosity"]
+    assert f"{learning['mean']:5.2f} ± {learning['sd']:4.2f} (p " in printed["imitation_curiosity"]
+    assert printed["imitation"].count("±") == 1
     for policy in ("random", "demonstrator", "imitation", "imitation_curiosity"):
         m = metrics["rooms"][policy]
         assert set(m) >= {"mean", "sd", "runs", "p_value_vs_random"} and m["runs"] == 2
