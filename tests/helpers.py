@@ -6,6 +6,7 @@ import contextlib
 
 import jax
 import jax.monitoring
+import jax.numpy as jnp
 
 _COMPILE_EVENT = "/jax/core/compile/backend_compile_duration"
 
@@ -15,6 +16,13 @@ def x64():
     """Run the block with 64-bit JAX types, so core and reference compare float64-tight."""
     with jax.enable_x64(True):
         yield
+
+
+def typed(stream, dtype):
+    """A stream of NumPy arrays as JAX arrays: the integer ones int32, the others `dtype`."""
+    return jax.tree.map(
+        lambda v: jnp.asarray(v, jnp.int32 if v.dtype.kind == "i" else dtype), stream
+    )
 
 
 @contextlib.contextmanager

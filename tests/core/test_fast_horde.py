@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 from curio.core import horde
 from curio.core.fast_horde import FastHorde
 from curio.reference.horde import horde_init, horde_update
-from tests.helpers import assert_compiles_once, contract_steps, x64
+from tests.helpers import assert_compiles_once, contract_steps, typed, x64
 
 SIGNALS = ("current", "one", "bump")
 POLICIES = ("rotate", "forward", "idle")
@@ -77,12 +77,6 @@ def make_stream(seed: int, *, stochastic: bool, bad: bool = False):
     )
 
 
-def _typed(stream, dtype):
-    return jax.tree.map(
-        lambda v: jnp.asarray(v, jnp.int32 if v.dtype.kind == "i" else dtype), stream
-    )
-
-
 @jax.jit
 def scan_fast(state, stream):
     def step(s, inputs):
@@ -121,7 +115,7 @@ def _scale(values) -> float:
 
 def assert_matches_reference(stream, dtype, rtol, atol):
     # fetched once: indexing device arrays step by step would dispatch thousands of slices
-    states, infos = jax.device_get(scan_fast(FAST.init(dtype), _typed(stream, dtype)))
+    states, infos = jax.device_get(scan_fast(FAST.init(dtype), typed(stream, dtype)))
     ref_states = horde_init(SPEC)
     for t in range(T):
         step = jax.tree.map(lambda v, t=t: v[t], stream)
@@ -148,7 +142,7 @@ def test_streams_hold_episode_ends_and_cut_traces():
     """The random streams do what the property tests rely on: γ = 0 steps and ρ = 0 steps."""
     stream = make_stream(0, stochastic=False)
     assert np.any(stream["signals"][:, 2] != 0)  # bumps: γ = 0 for every GVF of the big group
-    _, infos = scan_fast(FAST.init(), _typed(stream, jnp.float32))
+    _, infos = scan_fast(FAST.init(), typed(stream, jnp.float32))
     rho = np.asarray(infos.rho)
     assert np.any(rho == 0) and np.any(rho > 0)  # traces are cut and rebuilt
     assert T > 3 * WINDOW  # every slice is materialised several times
@@ -170,7 +164,7 @@ def test_matches_reference_float32(seed, stochastic):
 
 
 def test_equals_the_plain_horde_in_float32():
-    stream = _typed(make_stream(5, stochastic=True), jnp.float32)
+    stream = typed(make_stream(5, stochastic=True), jnp.float32)
     plain_states, plain = scan_plain(PLAIN.init(), stream)
     fast_states, fast = scan_fast(FAST.init(), stream)
     for name in ("delta", "z", "rupee", "prediction", "rho", "policy_z"):
@@ -186,7 +180,7 @@ def test_equals_vmapped_contract_on_dense_features():
     """The big group's δ and weights equal jax.vmap(gtd.update) on the dense features."""
     stream = make_stream(9, stochastic=False)
     with x64():
-        states, infos = scan_fast(FAST.init(jnp.float64), _typed(stream, jnp.float64))
+        states, infos = scan_fast(FAST.init(jnp.float64), typed(stream, jnp.float64))
         g = PLAIN.groups[0]
         params = PLAIN.init(jnp.float64).groups[0].params
         for t, (learner, delta) in enumerate(contract_steps(stream, g, params, jnp.float64)):
@@ -199,7 +193,7 @@ def test_equals_vmapped_contract_on_dense_features():
 
 
 def test_a_window_of_one_and_windows_longer_than_the_group():
-    stream = _typed(make_stream(3, stochastic=True), jnp.float32)
+    stream = typed(make_stream(3, stochastic=True), jnp.float32)
     _, want = scan_plain(PLAIN.init(), stream)
     for window in (1, 64):
         fast = FastHorde(SPEC, window=window)
@@ -213,8 +207,8 @@ def test_a_window_of_one_and_windows_longer_than_the_group():
 
 
 def test_second_call_compiles_nothing():
-    step = jax.tree.map(lambda v: v[0], _typed(make_stream(1, stochastic=True), jnp.float32))
-    later = jax.tree.map(lambda v: v[1], _typed(make_stream(2, stochastic=True), jnp.float32))
+    step = jax.tree.map(lambda v: v[0], typed(make_stream(1, stochastic=True), jnp.float32))
+    later = jax.tree.map(lambda v: v[1], typed(make_stream(2, stochastic=True), jnp.float32))
     state = FAST.init()
     assert_compiles_once(jax.jit(FAST.update), ((state,), step), ((state,), later))
 
@@ -248,7 +242,7 @@ def test_donated_state_is_updated_in_place():
 
 
 def test_reset_clears_only_the_chosen_gvfs():
-    stream = _typed(make_stream(4, stochastic=True), jnp.float32)
+    stream = typed(make_stream(4, stochastic=True), jnp.float32)
     state = jax.lax.scan(lambda s, i: FAST.update(s, **i), FAST.init(), stream)[0]
     which = np.zeros(FAST.num_gvfs, bool)
     which[[0, 13, FAST.num_gvfs - 1]] = True
@@ -267,7 +261,7 @@ def _weights_now(state):
 
 
 def test_overflow_is_flagged_and_frozen_within_a_window():
-    stream = _typed(make_stream(6, stochastic=True), jnp.float32)
+    stream = typed(make_stream(6, stochastic=True), jnp.float32)
     state = FAST.init()
     gs = state.groups[0]
     state = state._replace(groups=(gs._replace(v0=gs.v0.at[3, 0, 0, 0].set(jnp.inf)), gs))
@@ -299,7 +293,7 @@ def test_bad_arguments():
         FastHorde(SPEC, window=0)
     with pytest.raises(ValueError, match="shards"):
         FastHorde(SPEC, shards=0)
-    step = jax.tree.map(lambda v: v[0], _typed(make_stream(1, stochastic=True), jnp.float32))
+    step = jax.tree.map(lambda v: v[0], typed(make_stream(1, stochastic=True), jnp.float32))
     with pytest.raises(ValueError, match="mu"):
         FAST.update(FAST.init(), **{**step, "mu": jnp.float32(0.0)})
     with pytest.raises(ValueError, match="groups"):

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 from curio.core import behavior, gtd, horde
 from curio.reference.horde import dense, horde_init, horde_update
-from tests.helpers import assert_compiles_once, contract_steps, x64
+from tests.helpers import assert_compiles_once, contract_steps, typed, x64
 
 SIGNALS = ("current", "one", "bump")
 POLICIES = ("rotate", "forward", "idle")  # "idle" has no GVF: its policy_z is -inf
@@ -90,10 +90,7 @@ def scan_horde(state, stream):
 
 
 def run_core(stream, dtype):
-    stream = jax.tree.map(
-        lambda v: jnp.asarray(v, jnp.int32 if v.dtype.kind == "i" else dtype), stream
-    )
-    return scan_horde(HORDE.init(dtype), stream)
+    return scan_horde(HORDE.init(dtype), typed(stream, dtype))
 
 
 def run_reference(stream):
@@ -210,9 +207,7 @@ def test_second_call_compiles_nothing():
     calls = []
     for seed in range(3):
         step = jax.tree.map(lambda v: v[0], make_stream(seed))
-        step = jax.tree.map(
-            lambda v: jnp.asarray(v, jnp.int32 if v.dtype.kind == "i" else jnp.float32), step
-        )
+        step = typed(step, jnp.float32)
         calls.append(((state,), step))
     assert_compiles_once(f, *calls)
 
@@ -476,9 +471,7 @@ def test_on_policy_surprise_counts_only_steps_the_target_could_take():
     stream = make_stream(21, stochastic=False)  # deterministic targets: ρ is often 0 ...
     for t in range(0, T, 2):  # ... and on every other step the action is one target's choice
         stream["action"][t] = np.argmax(stream["pi"][t][(t // 2) % 2])
-    jstream = jax.tree.map(
-        lambda v: jnp.asarray(v, jnp.int32 if v.dtype.kind == "i" else jnp.float32), stream
-    )
+    jstream = typed(stream, jnp.float32)
 
     def step(s, inputs):
         s, info = h.update(s, **inputs)

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from curio.core import horde_scan
 from curio.experiments import replay_kernel
 from tests.core.test_horde import HORDE, T, _diverge, make_stream
-from tests.helpers import x64
+from tests.helpers import typed, x64
 
 NEEDS_NUMBA = pytest.mark.skipif(not replay_kernel.available(), reason="needs numba")
 ENGINES = pytest.mark.parametrize("engine", ["scan", pytest.param("compiled", marks=NEEDS_NUMBA)])
@@ -44,9 +44,7 @@ def by_scan(state, stream, pi):
 
 
 def both(stream, dtype, state=None, unroll=4, engine="scan"):
-    stream = jax.tree.map(
-        lambda v: jnp.asarray(v, jnp.int32 if v.dtype.kind == "i" else dtype), stream
-    )
+    stream = typed(stream, dtype)
     state = HORDE.init(dtype) if state is None else state
     want = jax.device_get(by_update(state, stream))
     flat = rows(stream)
