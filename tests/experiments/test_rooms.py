@@ -170,6 +170,29 @@ def test_z_test():
         rooms.z_test(0, 0, 0.5)
 
 
+def test_a_curious_phase_too_short_for_a_run_reports_no_runs_and_still_plots(tmp_path):
+    # reset_every beyond the updates: no run of the curious phase ends, so none is counted
+    config = rooms.load_config(_write(tmp_path, TINY))
+    config = dataclasses.replace(
+        config, curiosity=dataclasses.replace(config.curiosity, reset_every=9)
+    )
+    per_world = np.zeros((config.curiosity.updates, config.curiosity.worlds), int)
+    assert rooms._runs_rooms(per_world, config.curiosity.reset_every).size == 0
+    entry = rooms._rooms_entry(rooms._runs_rooms(per_world, 9), 0.1)
+    assert entry["runs"] == 0 and entry["mean"] is None and entry["p_value_vs_random"] is None
+    counted = rooms._rooms_entry(np.array([0, 2, 1]), 0.1)
+    assert counted["mean"] == 1.0 and counted["per_run"] == [0, 2, 1]
+    assert counted["rate"] == pytest.approx(3 / 18) and 0 < counted["p_value_vs_random"] < 1
+    assert rooms._rooms_entry(np.array([0, 2, 1]), None)["p_value_vs_random"] is None
+    metrics = {
+        "rooms": {"random": counted, "imitation_curiosity": counted},
+        "rooms_while_learning": {"imitation_curiosity": entry},
+        "rooms_while_learning_seconds": 1.2,
+    }
+    rooms._rooms_plot(tmp_path, config, metrics)
+    assert (tmp_path / "rooms.png").stat().st_size > 1000
+
+
 def test_the_demonstrator_finishes_a_correction_it_started():
     # waypoint 0 is (2, 0) and the robot at (1, 0): a heading of −θₑ is a heading error of θₑ
     def mode(err_degrees, current):
