@@ -503,7 +503,12 @@ def save_demonstrations(path: str | pathlib.Path, images: np.ndarray, actions: n
 def load_demonstrations(
     path: str | pathlib.Path, *, speed_step: float = 0.05, max_speed: float = 0.5
 ) -> replay.Batch:
-    """Read a tele-operation recording into T − 1 transitions.
+    """Read a tele-operation recording into transitions.
+
+    `path` is either a directory `curio robot --teleop` recorded on the robot (`OUT/demo`; see
+    `curio.robot.teleop`) or a `.npz` file. From a robot recording, decisions t and t + 1 make
+    a transition when a key chose the action at t, the speeds at t + 1 are what that action
+    gives, and the watchdog did not hold the wheels in between.
 
     The file is a NumPy `.npz` holding `images`, uint8 [T, 64, 64, 1] (the grey camera frame at
     each decision), and `actions`, integers in 0..3 [T] (the action the operator took at that
@@ -513,9 +518,12 @@ def load_demonstrations(
 
     Raises:
       ValueError: naming the file, for a missing array, a wrong shape or dtype, fewer than two
-        frames, or an action outside 0..3.
+        frames, or an action outside 0..3; for a directory that is not a tele-operation
+        recording, or one without a single transition.
     """
     path = pathlib.Path(path)
+    if path.is_dir():
+        return _demonstrations_from_robot(path, speed_step=speed_step, max_speed=max_speed)
     try:
         with np.load(path) as data:
             arrays = {k: data[k] for k in data.files}
@@ -558,7 +566,44 @@ def load_demonstrations(
     )
 
 
-_KEYS = {"q": 0, "a": 1, "e": 2, "d": 3}
+def _demonstrations_from_robot(path: pathlib.Path, *, speed_step: float, max_speed: float):
+    from curio.robot import log
+
+    r = log.read(path).records
+    fields = ("decision", "image", "speeds", "action", "held")
+    missing = [k for k in fields if k not in r]
+    if missing:
+        raise ValueError(
+            f"{path}: not a tele-operation recording (no {', '.join(missing)}): record one "
+            "with `curio robot --teleop` and name its OUT/demo directory"
+        )
+    if r["image"].shape[1:] != IMAGE_SHAPE or r["image"].dtype != np.uint8:
+        raise ValueError(f"{path}: frames must be uint8 [64, 64, 1], got {r['image'].shape[1:]}")
+    action, speeds = r["action"].astype(np.int32), r["speeds"].astype(np.float32)
+    after = np.asarray(
+        act.apply_action(
+            jnp.asarray(speeds), jnp.maximum(action, 0), step=speed_step, max_speed=max_speed
+        )
+    )
+    keep = (
+        (action[:-1] >= 0)
+        & (np.diff(r["decision"]) == 1)  # no decision lost in between
+        & ~r["held"][1:].astype(bool)
+        & np.all(np.abs(after[:-1] - speeds[1:]) < 1e-4, axis=-1)
+    )
+    t = np.flatnonzero(keep)
+    if not len(t):
+        raise ValueError(
+            f"{path}: no transition in {len(action)} decisions: no key chose an action, or "
+            "every one was held by the watchdog"
+        )
+    return replay.Batch(
+        image=r["image"][t],
+        speeds=speeds[t],
+        action=action[t],
+        next_image=r["image"][t + 1],
+        next_speeds=speeds[t + 1],
+    )
 
 
 def teleop(
@@ -599,14 +644,16 @@ def teleop(
     speeds = jnp.zeros(2, jnp.float32)
     show = show or _show_terminal
     images, actions = [], []
-    source = iter(keys) if keys is not None else _terminal_keys()
+    from curio.robot import teleop as robot_teleop
+
+    source = iter(keys) if keys is not None else robot_teleop.terminal_keys()
     for key in source:
-        if key == "x" or len(actions) >= decisions:
+        if key == robot_teleop.QUIT_KEY or len(actions) >= decisions:
             break
-        if key not in _KEYS:
+        if key not in robot_teleop.KEYS:
             continue
         frame = np.asarray(state.obs["image"])
-        a = _KEYS[key]
+        a = robot_teleop.KEYS[key]
         images.append(frame)
         actions.append(a)
         speeds = act.apply_action(speeds, jnp.int32(a), step=w.speed_step, max_speed=w.max_speed)
@@ -622,27 +669,6 @@ def teleop(
     if actions:
         save_demonstrations(out, np.stack(images), np.array(actions))
     return len(actions)
-
-
-def _terminal_keys():
-    if not sys.stdin.isatty():
-        for line in sys.stdin:
-            yield from line.strip()
-        return
-    import termios
-    import tty
-
-    fd = sys.stdin.fileno()
-    saved = termios.tcgetattr(fd)
-    try:
-        tty.setcbreak(fd)
-        while True:
-            ch = sys.stdin.read(1)
-            if not ch:
-                return
-            yield ch.lower()
-    finally:
-        termios.tcsetattr(fd, termios.TCSADRAIN, saved)
 
 
 def _show_terminal(frame: np.ndarray, text: str) -> None:

@@ -41,7 +41,7 @@ METRIC_KEYS = (
     "log_records",
 )
 # what `--overwrite` removes from --out: only what this command writes there
-_OUTPUTS = ("log", "checkpoints", "fake", "metrics.json", "config.toml")
+_OUTPUTS = ("log", "checkpoints", "fake", "metrics.json", "config.toml", "demo")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -173,6 +173,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "--overwrite", action="store_true", help="replace a run already in --out (else refused)"
     )
     p.add_argument("--quiet", action="store_true", help="no live view")
+    p.add_argument(
+        "--teleop",
+        action="store_true",
+        help="drive from the keyboard instead of the agent (q/a left wheel up/down, e/d right, "
+        "space stop, x end) and record seed B's demonstrations in OUT/demo",
+    )
     p.set_defaults(run=_run)
     return p
 
@@ -189,6 +195,7 @@ def _run(args: argparse.Namespace) -> int:
             out=args.out,
             overwrite=args.overwrite,
             view=not args.quiet,
+            teleop=args.teleop,
         )
     except ValueError as err:
         print(f"curio robot: {err}", file=sys.stderr)
@@ -249,9 +256,16 @@ def run(
     out: str | pathlib.Path = "runs/robot",
     overwrite: bool = False,
     view: bool = True,
+    teleop: bool = False,
+    keys=None,
     err=None,
 ) -> int:
     """Run the agent on a robot (or the fake) and write the logs, checkpoints and metrics.
+
+    With `teleop`, the keyboard drives instead of the agent (`curio.robot.teleop`): the same
+    loop, watchdog and log, and every decision's frame, speeds and action recorded in
+    `out/demo` for seed B's imitation (`[demo] files` in a rooms config). `keys`, an iterable
+    of key characters, stands in for the terminal (for tests and scripts).
 
     Returns:
       The exit code: 0 for a run that ended by its duration or a signal, 1 when the loop
@@ -291,6 +305,9 @@ def run(
     from curio.robot.loop import Loop, make_step
     from curio.robot.view import View
 
+    if teleop:
+        from curio.robot import teleop as keyboard
+
     rc = config.robot
     the_model = oi.MODELS[model]
     stream_ids = tuple(the_model.stream_ids)
@@ -316,26 +333,20 @@ def run(
             )
             port = handle.port
         size = (rc.image_height, rc.image_width)
-        cam = handle.camera() if camera == "fake" else Camera(camera, size=size)
+        if camera == "fake":
+            cam = handle.camera()
+        elif teleop:  # seed B's input straight from the grabber
+            cam = Camera(camera, size=keyboard.IMAGE_SHAPE[:2], channels=1)
+        else:
+            cam = Camera(camera, size=size)
         cam.start()
         link = Link(port, the_model, stream_ids)
         link.open()
 
-        agent = SurpriseAgent(config.agent)
         key = jax.random.PRNGKey(rc.seed)
-        curious_start = round(rc.curious_after_s / rc.period)
-
-        def prepare(state, cycle):
-            return state._replace(curious_mode=cycle >= curious_start)
-
-        step = make_step(agent.step, jax.random.fold_in(key, 1), prepare=prepare)
         meta = {
             "model": model,
             "dt": rc.period,
-            "gvf_names": list(agent.horde.names),
-            "signal_names": list(SIGNALS),
-            "policy_names": ["rotate", "forward"],
-            "feature_groups": {k: list(v) for k, v in agent.horde.spec.features.items()},
             "stream_ids": list(stream_ids),
             "packet_names": {str(i): oi.packet(i, the_model).name for i in stream_ids},
             "config_text": config_text,
@@ -343,11 +354,34 @@ def run(
             "port": str(port) if not fake_port else "fake",
             "camera": str(camera),
             "camera_size_read_back": list(cam.size) if cam.size else None,
-            "curious_start_cycle": curious_start,
             "jax": jax.__version__,
         }
+        if teleop:
+            drive = keyboard.TeleopConfig()
+            meta.update(mode="teleop", **dataclasses.asdict(drive))
+            step = make_step(keyboard.make_step(drive), key)
+            demo = log.Writer(out / "demo", meta, chunk_records=8)  # about 1 s of decisions
+            extra = dict(
+                checkpointer=None, not_taken=keyboard.not_taken, trainer=keyboard.recorder(demo)
+            )
+        else:
+            agent = SurpriseAgent(config.agent)
+            curious_start = round(rc.curious_after_s / rc.period)
+
+            def prepare(state, cycle):
+                return state._replace(curious_mode=cycle >= curious_start)
+
+            step = make_step(agent.step, jax.random.fold_in(key, 1), prepare=prepare)
+            meta.update(
+                gvf_names=list(agent.horde.names),
+                signal_names=list(SIGNALS),
+                policy_names=["rotate", "forward"],
+                feature_groups={k: list(v) for k, v in agent.horde.spec.features.items()},
+                curious_start_cycle=curious_start,
+            )
+            ckpt = Checkpointer(out / "checkpoints", max_to_keep=rc.checkpoint_keep)
+            extra = dict(checkpointer=ckpt, not_taken=agent.not_taken)
         writer = log.Writer(out / "log", meta, chunk_records=rc.log_chunk_records)
-        ckpt = Checkpointer(out / "checkpoints", max_to_keep=rc.checkpoint_keep)
         loop = Loop(
             step=step,
             state=None,
@@ -357,39 +391,51 @@ def run(
             config=rc,
             model=the_model,
             stream_ids=stream_ids,
-            checkpointer=ckpt,
-            not_taken=agent.not_taken,
+            **extra,
         )
         loop.wait_ready(rc.startup_timeout_s)
         obs, _, _ = loop.observation()
-        loop.state = agent.init(obs, jax.random.fold_in(key, 0))
-        # the first cycle learns from the transition out of these features: `curio replay` reads
-        # them to rerun the log exactly
-        s0 = loop.state
-        log.write_json(
-            out / "log",
-            "initial.json",
-            {
-                "x": {k: np.asarray(v).tolist() for k, v in s0.x.items()},
-                "signals": np.asarray(s0.signals).tolist(),
-                "action": int(s0.action),
-                "mu": float(s0.mu),
-            },
-        )
+        if teleop:
+            loop.state = keyboard.init()
+        else:
+            loop.state = agent.init(obs, jax.random.fold_in(key, 0))
+        if not teleop:
+            # the first cycle learns from the transition out of these features: `curio replay`
+            # reads them to rerun the log exactly
+            s0 = loop.state
+            log.write_json(
+                out / "log",
+                "initial.json",
+                {
+                    "x": {k: np.asarray(v).tolist() for k, v in s0.x.items()},
+                    "signals": np.asarray(s0.signals).tolist(),
+                    "action": int(s0.action),
+                    "mu": float(s0.mu),
+                },
+            )
         print(
             f"curio robot: {model} on {'the fake Create' if fake_port else port}, camera "
-            f"{camera} ({cam.size[1]}×{cam.size[0]} read back), compiling the agent step ...",
+            f"{camera} ({cam.size[1]}×{cam.size[0]} read back), compiling the "
+            f"{'keyboard' if teleop else 'agent'} step ...",
             file=err,
         )
         loop.warm()
-        live = View(loop.snapshot, meta["gvf_names"], meta["policy_names"], stream=err)
+        view = view and not teleop  # the live view shows the agent's predictions
         if view:
+            live = View(loop.snapshot, meta["gvf_names"], meta["policy_names"], stream=err)
             live.start()
         print(
             f"curio robot: running{f' for {duration} s' if duration else ' until Ctrl-C'}; "
             f"logging to {out / 'log'}",
             file=err,
         )
+        if teleop:
+            print(
+                "curio robot: drive with q/a (left wheel up/down) and e/d (right wheel), space "
+                f"stops, x ends; recording decisions in {out / 'demo'}",
+                file=err,
+            )
+            keyboard.start_keys(loop, keys)
         injector = _Injector(handle, plan)
         try:
             injector.start()
@@ -401,7 +447,10 @@ def run(
             injector.close()
             if view:
                 live.close()
-            ckpt.close()
+            if teleop:
+                demo.close()  # after the loop ended its recorder
+            else:
+                ckpt.close()
     finally:
         if link is not None:
             link.close()  # idempotent: the loop has closed it already
@@ -432,6 +481,13 @@ def run(
         metrics["max_stop_latency_ms"] = None  # a stall that no stop followed: see the log
         print("curio robot: a stall was never followed by a zero Drive Direct", file=err)
     metrics = {k: metrics[k] for k in METRIC_KEYS}
+    if teleop:
+        try:
+            recorded = log.read(out / "demo").records
+        except ValueError:  # nothing was recorded: the run ended before its first decision
+            recorded = {}
+        metrics["demo_decisions"] = len(recorded.get("action", ()))
+        metrics["demo_key_decisions"] = int(np.sum(recorded.get("action", np.zeros(0)) >= 0))
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
     s = loop.summary
     print(
@@ -445,6 +501,13 @@ def run(
         file=err,
     )
     print(f"curio robot: metrics in {out / 'metrics.json'}", file=err)
+    if teleop:
+        print(
+            f"curio robot: recorded {metrics['demo_decisions']} decisions, "
+            f"{metrics['demo_key_decisions']} with a key, in {out / 'demo'}; add it to a rooms "
+            f'config as [demo] files = ["{out / "demo"}"]',
+            file=err,
+        )
     return code
 
 

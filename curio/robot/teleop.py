@@ -1,0 +1,240 @@
+"""Tele-operation on the robot shell: drive the Create from the keyboard, record demonstrations.
+
+Seed B pre-trains its Q-network on people driving the robot ("we programmed the robot to be
+human controlled"). `curio robot --teleop` runs the robot shell as it runs an agent (the link,
+the camera, the watchdog, the 30 ms loop and its crash-safe log), with the keyboard in the
+agent's place, and records what seed B learns from:
+
+- Keys, read raw from the terminal on a thread of their own: `q`/`a` raise or lower the left
+  wheel's speed by one step, `e`/`d` the right wheel's (seed B's four actions, as in the
+  simulator's `curio rooms --teleop`), space stops both wheels, `x` ends the run.
+- Every `decision_cycles` cycles (4 × 30 ms = 0.12 s, the rooms world's decision) is a
+  decision: the newest key pressed since the last one, if any, changes the speeds, and the
+  wheels keep them until the next.
+- At every decision the frame (64×64 grey, seed B's input), the speeds before it, the action
+  (−1 when no key was pressed, or after space) and whether the watchdog held the wheels since
+  the last decision go to a second crash-safe log, `OUT/demo` (`curio.robot.log`).
+
+`curio.experiments.rooms.load_demonstrations` reads that directory as demonstrations (name it
+in `[demo] files`): decision t and t + 1 make a transition when a key chose the action at t,
+the speeds at t + 1 are what that action gives, and the wheels were not held in between.
+
+Only NumPy and the standard library are imported at the top; JAX inside the functions.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+import threading
+from collections.abc import Callable, Iterable, Iterator
+from typing import Any, NamedTuple
+
+import numpy as np
+
+__all__ = [
+    "IMAGE_SHAPE",
+    "KEYS",
+    "TeleopConfig",
+    "TeleopInfo",
+    "TeleopState",
+    "grey",
+    "init",
+    "make_step",
+    "not_taken",
+    "recorder",
+    "start_keys",
+    "terminal_keys",
+]
+
+KEYS = {
+    "q": 0,
+    "a": 1,
+    "e": 2,
+    "d": 3,
+}  # seed B's actions: left up, left down, right up, right down
+STOP_KEY, QUIT_KEY = " ", "x"
+IMAGE_SHAPE = (64, 64, 1)  # seed B's input
+_STOP = -2  # a pending "stop both wheels"
+
+
+@dataclasses.dataclass(frozen=True)
+class TeleopConfig:
+    """How keys drive the wheels (the rooms world's numbers, `configs/curious_rooms.toml`).
+
+    Attributes:
+      decision_cycles: loop cycles per decision (4 × 30 ms = 0.12 s).
+      speed_step: m/s one key press adds to or takes from one wheel's speed.
+      max_speed: the wheels' limit, m/s.
+    """
+
+    decision_cycles: int = 4
+    speed_step: float = 0.05
+    max_speed: float = 0.5
+
+    def __post_init__(self):
+        if not (isinstance(self.decision_cycles, int) and self.decision_cycles >= 1):
+            raise ValueError(
+                f"decision_cycles must be an integer ≥ 1, got {self.decision_cycles!r}"
+            )
+        if not 0 < self.speed_step <= self.max_speed <= 0.5:
+            raise ValueError(
+                f"need 0 < speed_step ≤ max_speed ≤ 0.5 m/s, got {self.speed_step} and "
+                f"{self.max_speed}"
+            )
+
+
+class TeleopState(NamedTuple):
+    """The keyboard agent's state (arrays, so the jitted step never recompiles)."""
+
+    speeds: Any  # [left, right] m/s the wheels are sent, float32 [2]
+    pending: Any  # the newest key since the last decision: an action 0..3, −1 none, −2 stop
+    since: Any  # cycles since the last decision, int32
+    held: Any  # 1 if the watchdog held the wheels since the last decision, int32
+
+
+class TeleopInfo(NamedTuple):
+    """What each cycle logs (the loop writes these as fields of its record)."""
+
+    decision: Any  # this cycle is a decision, bool
+    action: Any  # the action taken at it (−1: none), int32
+    speeds: Any  # the speeds before it, float32 [2]
+    held: Any  # the wheels were held since the last decision, bool
+
+
+def init() -> TeleopState:
+    """At rest, no key pending; the first cycle is a decision."""
+    import jax.numpy as jnp
+
+    return TeleopState(jnp.zeros(2, jnp.float32), jnp.int32(-1), jnp.int32(1 << 20), jnp.int32(0))
+
+
+def not_taken(state: TeleopState) -> TeleopState:
+    """For `Loop(not_taken=...)`: the wheels were held this cycle."""
+    import jax.numpy as jnp
+
+    return state._replace(held=jnp.ones_like(state.held))
+
+
+def make_step(config: TeleopConfig = TeleopConfig()) -> Callable:
+    """The keyboard agent's step for `curio.robot.loop.make_step`: `(state, obs, key) ->
+    (state, command, info)`, the command being the speeds after the cycle's decision, if any."""
+    import jax.numpy as jnp
+
+    from curio.models import actions
+
+    def step(state: TeleopState, obs, key):
+        since = state.since + 1
+        decide = since >= config.decision_cycles
+        act = jnp.where(decide & (state.pending >= 0), state.pending, -1)
+        moved = actions.apply_action(
+            state.speeds,
+            jnp.maximum(act, 0),
+            step=config.speed_step,
+            max_speed=config.max_speed,
+        )
+        speeds = jnp.where(act >= 0, moved, state.speeds)
+        speeds = jnp.where(decide & (state.pending == _STOP), 0.0, speeds)
+        info = TeleopInfo(decide, act.astype(jnp.int32), state.speeds, state.held > 0)
+        new = TeleopState(
+            speeds.astype(jnp.float32),
+            jnp.where(decide, -1, state.pending).astype(jnp.int32),
+            jnp.where(decide, 0, since).astype(jnp.int32),
+            jnp.where(decide, 0, state.held).astype(jnp.int32),
+        )
+        return new, new.speeds, info
+
+    return step
+
+
+def grey(image: np.ndarray, shape: tuple[int, int, int] = IMAGE_SHAPE) -> np.ndarray:
+    """A camera frame as seed B's input: Rec. 601 grey, resized (INTER_AREA), uint8 [64, 64, 1].
+
+    >>> grey(np.full((120, 160, 3), 200, np.uint8)).shape
+    (64, 64, 1)
+    """
+    image = np.asarray(image)
+    if image.shape == shape and image.dtype == np.uint8:
+        return image
+    if image.ndim == 3 and image.shape[-1] == 3:  # RGB, as the camera and the fake hand it over
+        image = image.astype(np.float32) @ np.array([0.299, 0.587, 0.114], np.float32)
+    image = np.asarray(image, np.float32).reshape(image.shape[:2])
+    if image.shape != shape[:2]:
+        import cv2
+
+        image = cv2.resize(image, (shape[1], shape[0]), interpolation=cv2.INTER_AREA)
+    return np.clip(np.rint(image), 0, 255).astype(np.uint8).reshape(shape)
+
+
+def recorder(writer) -> Callable:
+    """A `Loop(trainer=...)` that appends each decision's frame, speeds and action to `writer`
+    (a `curio.robot.log.Writer`); it returns when the loop puts None on its queue."""
+
+    def run(items) -> None:
+        index = 0
+        while True:
+            item = items.get()
+            if item is None:
+                return
+            cycle, obs, _, info = item
+            if not bool(info.decision):
+                continue
+            writer.append(
+                {
+                    "decision": np.int64(index),
+                    "cycle": np.int64(cycle),
+                    "image": grey(obs["image"]),
+                    "speeds": np.asarray(info.speeds, np.float32).reshape(2),
+                    "action": np.int32(info.action),
+                    "held": np.bool_(info.held),
+                }
+            )
+            index += 1
+
+    return run
+
+
+def terminal_keys() -> Iterator[str]:
+    """Key presses from the terminal, one character each, lower-cased (raw, without Enter, when
+    stdin is a terminal; otherwise its lines, character by character)."""
+    if not sys.stdin.isatty():
+        for line in sys.stdin:
+            yield from line.rstrip("\n").lower()
+        return
+    import termios
+    import tty
+
+    fd = sys.stdin.fileno()
+    saved = termios.tcgetattr(fd)
+    try:
+        tty.setcbreak(fd)
+        while True:
+            ch = sys.stdin.read(1)
+            if not ch:
+                return
+            yield ch.lower()
+    finally:
+        termios.tcsetattr(fd, termios.TCSADRAIN, saved)
+
+
+def start_keys(loop, keys: Iterable[str] | None = None) -> threading.Thread:
+    """Feed key presses to a running `Loop` from a daemon thread: each action key or space
+    becomes the pending key of the next decision (`loop.post`); `x` ends the run."""
+    import jax.numpy as jnp
+
+    source = iter(keys) if keys is not None else terminal_keys()
+
+    def run():
+        ch = None
+        for ch in source:
+            if ch == QUIT_KEY:
+                break
+            code = KEYS.get(ch, _STOP if ch == STOP_KEY else None)
+            if code is not None:
+                loop.post(lambda s, c=code: s._replace(pending=jnp.int32(c)))
+        if keys is None or ch == QUIT_KEY:
+            loop.request_stop()
+
+    thread = threading.Thread(target=run, name="curio-keys", daemon=True)
+    thread.start()
+    return thread
