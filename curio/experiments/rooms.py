@@ -7,7 +7,7 @@ Phases, each a jitted `lax.scan` over worlds batched with `vmap`:
    steers with the paper's four actions (raise or lower one wheel's speed by a step), and it
    corrects its heading only once an error is plain and then finishes the correction, so that
    what it does can mostly be told from what the camera and the wheel speeds show. Its
-   transitions (and any tele-operation `.npz` files named in the config) fill the
+   transitions (and any tele-operation recordings named in the config) fill the
    15,000-memory replay.
 2. **Pre-training.** The curiosity module (autoencoder + forward model) on the demonstrations'
    frames, with a held-out test split (Fig. 5); the Q-network imitates the demonstrator to the
@@ -102,7 +102,9 @@ class DemoConfig:
       seconds: simulated seconds each drives.
       cruise_speed: its forward speed, m/s.
       turn_speed: its wheels' speed when turning on the spot, m/s.
-      files: tele-operation recordings (`.npz` of `images`, `actions`) added to the data.
+      files: tele-operation recordings added to the data: `.npz` files of `images` and
+        `actions` (`curio rooms --teleop`), or the `demo/` directory of a drive on the robot
+        shell (`curio robot --teleop`).
     """
 
     worlds: int = 16

@@ -136,7 +136,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="run seed A's surprise agent on a Create, a Create 2 or the fake Create",
         description=(
             "Run the jitted surprise agent on a 30 ms loop with a watchdog, logging every "
-            "cycle. --port fake starts the byte-accurate fake Create on a pseudo-terminal."
+            "cycle. --port fake starts the byte-accurate fake Create on a pseudo-terminal. "
+            "--teleop drives from the keyboard instead and records seed B's demonstrations."
         ),
     )
     p.add_argument(

@@ -201,11 +201,15 @@ def terminal_keys() -> Iterator[str]:
         for line in sys.stdin:
             yield from line.rstrip("\n").lower()
         return
+    import atexit
     import termios
     import tty
 
     fd = sys.stdin.fileno()
     saved = termios.tcgetattr(fd)
+    # a reader thread blocked in `read` at the end of a run never reaches `finally`: the
+    # terminal gets its echo and line editing back when the process exits all the same
+    atexit.register(termios.tcsetattr, fd, termios.TCSADRAIN, saved)
     try:
         tty.setcbreak(fd)
         while True:

@@ -154,3 +154,43 @@ def test_driving_the_fake_create_records_demonstrations_for_the_rooms(tmp_path):
     assert len({frame.tobytes() for frame in r["image"]}) > 1
     batch = rooms.load_demonstrations(out / "demo")
     assert len(batch.action) >= 1 and batch.image.shape[1:] == (64, 64, 1)
+
+
+def test_keys_come_raw_from_a_terminal_and_its_echo_is_back_when_the_process_ends():
+    import os
+    import pty
+    import subprocess
+    import sys
+    import termios
+
+    master, slave = pty.openpty()
+    # as in a run: the key thread is still blocked reading the terminal when the process ends
+    code = (
+        "import time\n"
+        "from curio.robot import teleop\n"
+        "class Loop:\n"
+        "    posted = []\n"
+        "    def post(self, update): self.posted.append(update)\n"
+        "    def request_stop(self): pass\n"
+        "loop = Loop()\n"
+        "teleop.start_keys(loop)\n"
+        "while len(loop.posted) < 2: time.sleep(0.01)\n"
+        "print(len(loop.posted), flush=True)\n"
+    )
+    child = subprocess.Popen(
+        [sys.executable, "-c", code], stdin=slave, stdout=subprocess.PIPE, cwd=ROOT
+    )
+    try:
+        deadline = time.monotonic() + 60
+        while termios.tcgetattr(slave)[3] & termios.ICANON:  # until the child reads raw
+            assert child.poll() is None and time.monotonic() < deadline
+            time.sleep(0.01)
+        os.write(master, b"zQe")
+        out, _ = child.communicate(timeout=60)
+    finally:
+        child.kill()
+    assert out.decode().strip() == "2"  # Q and e, without Enter; "z" is no key
+    assert termios.tcgetattr(slave)[3] & termios.ECHO  # echo restored at exit
+    assert termios.tcgetattr(slave)[3] & termios.ICANON
+    os.close(master)
+    os.close(slave)
