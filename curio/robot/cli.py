@@ -289,6 +289,8 @@ def run(
         raise ValueError("--camera fake needs --port fake: the fake camera renders the fake's pen")
     if model not in ("create1", "create2"):
         raise ValueError(f"--model must be create1 or create2, got {model!r}")
+    if teleop and keys is None and not sys.stdin.isatty():
+        raise ValueError("--teleop reads keys from a terminal, and stdin is not one")
     config_path = pathlib.Path(config_path)
     config = load_config(config_path)
     config_text = config_path.read_text()

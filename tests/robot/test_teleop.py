@@ -194,3 +194,17 @@ def test_keys_come_raw_from_a_terminal_and_its_echo_is_back_when_the_process_end
     assert termios.tcgetattr(slave)[3] & termios.ICANON
     os.close(master)
     os.close(slave)
+
+
+def test_teleop_without_a_terminal_is_refused_before_anything_starts(tmp_path):
+    import subprocess
+    import sys
+
+    out = tmp_path / "drive"
+    command = [sys.executable, "-m", "curio.cli", "robot", "--port", "fake", "--teleop"]
+    proc = subprocess.run(
+        [*command, "--out", str(out)], stdin=subprocess.DEVNULL, capture_output=True, text=True
+    )
+    assert proc.returncode == 2
+    assert "--teleop reads keys from a terminal, and stdin is not one" in proc.stderr
+    assert not out.exists()
