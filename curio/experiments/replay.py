@@ -299,26 +299,25 @@ def replay(
     @functools.partial(jax.jit, compiler_options=options)
     def run(state, xs):
         if engine == "scan":
-            stream, xs = _split_last(xs)
-            if stream is None:
-                deltas = jnp.zeros((0, h.num_gvfs)) if keep_delta else None
-            else:
+            stream, final = _split_last(xs)
+            deltas = jnp.zeros((0, h.num_gvfs))
+            if stream is not None:
                 state, deltas = horde_scan.scan(h, state, stream, pi, unroll=unroll)
-                deltas = deltas if keep_delta else None
         else:
+            head, final = xs
 
             def step(s, i):
                 s, info = h.update(s, pi=pi, **i)
                 return s, info.delta if keep_delta else None
 
-            state, deltas = jax.lax.scan(step, state, xs[0], unroll=unroll)
-        state, d_last, last = last_step(state, xs[1])
-        return state, deltas, d_last, last
+            state, deltas = jax.lax.scan(step, state, head, unroll=unroll)
+        state, d_last, last = last_step(state, final)
+        return state, deltas if keep_delta else None, d_last, last
 
     def compiled(state, xs):
         from curio.experiments import replay_kernel
 
-        stream, (_, final) = _split_last(xs)
+        stream, final = _split_last(xs)
         deltas = np.zeros((0, h.num_gvfs), np.float32)
         if stream is not None:
             state, deltas = replay_kernel.run(h, state, stream, pi)
@@ -406,14 +405,14 @@ def _split_last(stream):
         mu=stream["mu"][-1],
     )
     if stream["action"].shape[0] == 1:
-        return None, (None, last)
+        return None, last
     head = dict(
         x={g: v[:-1] for g, v in stream["x"].items()},
         signals=stream["signals"][:-1],
         action=stream["action"][:-1],
         mu=stream["mu"][:-1],
     )
-    return head, (None, last)
+    return head, last
 
 
 def simulate_log(
