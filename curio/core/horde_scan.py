@@ -106,26 +106,16 @@ def scan(h: Horde, state: HordeState, stream, pi, *, unroll: int = 4):
     if any(gs.learner.w.dtype != dtype for gs in groups):
         raise ValueError("state: every feature group must have the same dtype")
 
-    def joined(get):  # a per-GVF array of every group, in group order
-        return jnp.concatenate([get(gs) for gs in groups])
-
-    params = jax.tree.map(lambda *a: jnp.concatenate(a), *[gs.params for gs in groups])
+    params = _joined_params(state)
     bounds = np.cumsum([0] + [gs.learner.w.shape[0] for gs in groups])
     # unsigned indices: the scatter needs no wrapping of negative ones
     rows = [jnp.asarray(stream["x"][g.name]).astype(jnp.uint32) for g in h.groups]
+    packed = [_pack(gs, jnp.stack) for gs in groups]
     carry = (
-        tuple(
-            jnp.stack([gs.learner.w, gs.learner.h, gs.learner.e, gs.progress.dex]) for gs in groups
-        ),
+        tuple(vectors for vectors, _ in packed),
         tuple(_row(r[0], g.num_features, dtype) for r, g in zip(rows, h.groups, strict=True)),
-        jnp.stack(
-            [
-                joined(lambda gs: gs.surprise.mean),
-                joined(lambda gs: gs.surprise.var),
-                joined(lambda gs: gs.progress.weight),
-            ]
-        ),
-        joined(lambda gs: gs.diverged),
+        jnp.concatenate([scalars for _, scalars in packed], axis=1),
+        jnp.concatenate([gs.diverged for gs in groups]),
     )
     xs = (tuple(r[1:] for r in rows), _knowns(params, stream, pi, action, dtype))
 
@@ -145,17 +135,38 @@ def scan(h: Horde, state: HordeState, stream, pi, *, unroll: int = 4):
 
     carry, delta = jax.lax.scan(step, carry, xs, unroll=max(1, min(unroll, steps)))
     vectors, _, scalars, diverged = carry
-    new = []
-    for v, gs, lo, hi in zip(vectors, groups, bounds[:-1], bounds[1:], strict=True):
-        new.append(
-            gs._replace(
-                learner=gtd.GTDState(w=v[0], h=v[1], e=v[2]),
-                surprise=surprise.SurpriseState(mean=scalars[0, lo:hi], var=scalars[1, lo:hi]),
-                progress=progress.ProgressState(dex=v[3], weight=scalars[2, lo:hi]),
-                diverged=diverged[lo:hi],
-            )
-        )
-    return HordeState(groups=tuple(new)), delta[:, h._inverse]
+    new = tuple(
+        _unpack(gs, v, scalars[:, lo:hi], diverged[lo:hi])
+        for v, gs, lo, hi in zip(vectors, groups, bounds[:-1], bounds[1:], strict=True)
+    )
+    return HordeState(groups=new), delta[:, h._inverse]
+
+
+# The packed layout of a feature group's state, which `scan` and the compiled replay loop
+# (`curio.experiments.replay_kernel`) both step: vectors [4, M, n] = (w, h, e, ⟨δe⟩) and
+# scalars [3, M] = (δ̄, var[δ], the progress weight).
+
+
+def _pack(gs, stack):
+    """A group's (vectors, scalars), stacked with `stack` (`jnp.stack`, or `np.stack` for
+    arrays the compiled loop writes in place)."""
+    vectors = stack([gs.learner.w, gs.learner.h, gs.learner.e, gs.progress.dex])
+    return vectors, stack([gs.surprise.mean, gs.surprise.var, gs.progress.weight])
+
+
+def _unpack(gs, vectors, scalars, diverged):
+    """The group state `gs` with the packed vectors, scalars and diverged flags put back."""
+    return gs._replace(
+        learner=gtd.GTDState(w=vectors[0], h=vectors[1], e=vectors[2]),
+        surprise=surprise.SurpriseState(mean=scalars[0], var=scalars[1]),
+        progress=progress.ProgressState(dex=vectors[3], weight=scalars[2]),
+        diverged=diverged,
+    )
+
+
+def _joined_params(state: HordeState):
+    """Every GVF's parameters (α, β, λ, γ, cumulant, policy ...), in group order."""
+    return jax.tree.map(lambda *a: jnp.concatenate(a), *[gs.params for gs in state.groups])
 
 
 def _knowns(params, stream, pi, action, dtype):

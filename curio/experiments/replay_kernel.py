@@ -146,7 +146,7 @@ def run(h, state, stream, pi):
     indices must lie in their groups' ranges (the loop does not check them;
     `curio.experiments.replay` does).
     """
-    from curio.core import gtd, progress, surprise
+    from curio.core import horde_scan
     from curio.core.horde import HordeState
 
     group_scan = _kernel()
@@ -154,9 +154,7 @@ def run(h, state, stream, pi):
     dtype = np.dtype(state.groups[0].learner.w.dtype)
     # ρ, γ and the cumulants of every step, as horde_scan finds them
     knowns = _knowns(
-        jax.tree.map(lambda *a: jax.numpy.concatenate(a), *[gs.params for gs in state.groups]),
-        {k: stream[k] for k in ("signals", "mu", "action")},
-        pi,
+        horde_scan._joined_params(state), {k: stream[k] for k in ("signals", "mu", "action")}, pi
     )
     knowns = np.asarray(knowns)
     spec = h.spec
@@ -169,21 +167,13 @@ def run(h, state, stream, pi):
     for g, gs in zip(h.groups, state.groups, strict=True):
         gs = jax.device_get(gs)
         p = gs.params
-        vectors = np.stack([gs.learner.w, gs.learner.h, gs.learner.e, gs.progress.dex])
-        scalars = np.stack([gs.surprise.mean, gs.surprise.var, gs.progress.weight])
+        vectors, scalars = horde_scan._pack(gs, np.stack)
         diverged = np.array(gs.diverged, bool)
         known = np.ascontiguousarray(knowns[:, :, col : col + len(g.questions)])
         coefs = np.stack([p.alpha, p.beta, p.lam]).astype(dtype)
         idx = np.ascontiguousarray(np.asarray(stream["x"][g.name]), np.int64)
         group_scan(vectors, scalars, diverged, idx, known, coefs, consts, out, col)
-        groups.append(
-            gs._replace(
-                learner=gtd.GTDState(w=vectors[0], h=vectors[1], e=vectors[2]),
-                surprise=surprise.SurpriseState(mean=scalars[0], var=scalars[1]),
-                progress=progress.ProgressState(dex=vectors[3], weight=scalars[2]),
-                diverged=diverged,
-            )
-        )
+        groups.append(horde_scan._unpack(gs, vectors, scalars, diverged))
         col += len(g.questions)
     new = HordeState(groups=tuple(jax.tree.map(jax.numpy.asarray, gs) for gs in groups))
     return new, out[:, h._inverse]
