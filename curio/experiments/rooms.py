@@ -892,8 +892,8 @@ class _Phases:
 
         Returns:
           `chunk(carry, start, key, fresh, length) -> (carry, series)`, where `series` holds,
-          per update, the `TrainInfo`, the mean on-line reward of its decisions, the rooms
-          entered (mean over worlds) and the rooms entered in each world [W] (before a reset).
+          per update, the `TrainInfo`, the mean on-line reward of its decisions and the rooms
+          entered in each world [W] (before a reset).
         """
         if id(learner) in self._curious:
             return self._curious[id(learner)]
@@ -943,7 +943,7 @@ class _Phases:
             speeds = jnp.where(reset, 0.0, speeds)
             rs = lstate.reward_std
             lstate = lstate._replace(reward_std=rs._replace(ret=jnp.where(reset, 0.0, rs.ret)))
-            out = (info, online, jnp.mean(entered.astype(jnp.float32)), entered)
+            out = (info, online, entered)
             return (lstate, memory, states, speeds), out
 
         update = jax.jit(update)
@@ -1202,14 +1202,14 @@ def run(
             carry, series = chunk(carry, t, k_run, fresh_worlds, length)
             parts.append(jax.device_get(series))
             t += length
-            so_far = _runs_rooms(_concat(parts)[3], cc.reset_every)
+            so_far = _runs_rooms(np.concatenate([p[2] for p in parts]), cc.reset_every)
             _log(
                 progress,
                 f"{name}: {t}/{cc.updates} updates ({t * cc.decisions_per_update} decisions), "
                 f"{len(so_far)} runs done, {np.mean(so_far) if len(so_far) else 0:.2f} rooms "
                 f"entered a run; {time.perf_counter() - t0:.0f} s",
             )
-        (info, online, entered, per_world) = _concat(parts)
+        (info, online, per_world) = _concat(parts)
         learning_rooms[name] = _runs_rooms(per_world, cc.reset_every)
         trained[name] = carry[0]
         curves[name] = {
@@ -1218,7 +1218,7 @@ def run(
             "q_loss": info.q_loss,
             "reward": online,
             "dream_reward": info.dream_reward,
-            "rooms_entered": entered,
+            "rooms_entered": per_world.mean(axis=-1),  # mean over the worlds
         }
         timings[name] = time.perf_counter() - t0
 
@@ -1281,26 +1281,17 @@ def run(
 def _rooms_entry(counts: np.ndarray, p0: float | None) -> dict[str, Any]:
     """metrics.json's summary of rooms entered per run; the z-test only with a rate `p0`."""
     c = np.asarray(counts)
-    if len(c) == 0:
-        return {
-            "mean": None,
-            "sd": None,
-            "runs": 0,
-            "p_value_vs_random": None,
-            "z_vs_random": None,
-            "rate": None,
-            "per_run": [],
-        }
+    n = len(c)
     entry: dict[str, Any] = {
-        "mean": float(c.mean()),
-        "sd": float(c.std(ddof=1)) if len(c) > 1 else 0.0,
-        "runs": len(c),
+        "mean": float(c.mean()) if n else None,
+        "sd": float(c.std(ddof=1)) if n > 1 else (0.0 if n else None),
+        "runs": n,
         "p_value_vs_random": None,
         "z_vs_random": None,
-        "rate": float(c.sum() / (NUM_ROOMS * len(c))),
+        "rate": float(c.sum() / (NUM_ROOMS * n)) if n else None,
         "per_run": c.astype(int).tolist(),
     }
-    if p0 is not None:
+    if p0 is not None and n:
         z, p = z_test(int(c.sum()), NUM_ROOMS * len(c), p0)
         entry["p_value_vs_random"] = p
         entry["z_vs_random"] = z if math.isfinite(z) else str(z)
@@ -1404,7 +1395,7 @@ def _rooms_plot(out, config, metrics) -> None:
                 yerr=entry["sd"],
                 capsize=3,
                 color=color,
-                label=label if label else None,
+                label=label,
             )
             label = None
             if entry["p_value_vs_random"] is not None:

@@ -314,11 +314,11 @@ def test_the_curious_phase_keeps_the_real_successor_at_a_reset_and_rewards_what_
     fresh = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(1), cc.worlds))
     chunk = phases.curious_chunk(learner)
     carry = (start, replay.init(cc.memories), fresh, jnp.zeros((cc.worlds, 2)))
-    carry, (_, online, _, entered) = chunk(carry, 0, jax.random.PRNGKey(2), fresh, reset_every)
+    carry, (_, online, entered) = chunk(carry, 0, jax.random.PRNGKey(2), fresh, reset_every)
     assert entered.shape == (reset_every, cc.worlds)
     # the update after which the worlds were reset started the return afresh
     np.testing.assert_array_equal(carry[0].reward_std.ret, 0.0)
-    carry, (_, online_after, _, _) = chunk(carry, reset_every, jax.random.PRNGKey(2), fresh, 1)
+    carry, (_, online_after, _) = chunk(carry, reset_every, jax.random.PRNGKey(2), fresh, 1)
     n, w = cc.run_decisions, cc.worlds  # 6 decisions to the reset, then one more update
     stored = (n + per_update) * w
     assert int(carry[1].size) == stored
