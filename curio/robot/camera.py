@@ -20,7 +20,28 @@ import numpy as np
 
 from curio.robot.types import Frame
 
-__all__ = ["Camera"]
+__all__ = ["Camera", "convert"]
+
+
+def convert(image: np.ndarray, size, channels: int, *, bgr: bool = True) -> np.ndarray:
+    """A colour (BGR as OpenCV gives it, or RGB with `bgr=False`) or grey frame -> uint8
+    [H, W, channels] of `size` (H, W): resized with INTER_AREA, then RGB or grey (Rec. 601)."""
+    import cv2
+
+    h, w = size
+    if image.shape[:2] != (h, w):
+        image = cv2.resize(image, (w, h), interpolation=cv2.INTER_AREA)
+    if image.ndim == 2:
+        image = image[:, :, None]
+    if channels == 1:
+        if image.shape[2] == 3:
+            image = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY if bgr else cv2.COLOR_RGB2GRAY)
+            image = image[:, :, None]
+    elif image.shape[2] == 1:
+        image = np.repeat(image, 3, axis=2)
+    elif bgr:
+        image = cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+    return np.ascontiguousarray(image, dtype=np.uint8)
 
 
 class Camera:
@@ -166,21 +187,7 @@ class Camera:
 
     def convert(self, image: np.ndarray) -> np.ndarray:
         """A BGR frame as OpenCV gives it -> uint8 [H, W, channels] of `size`, RGB or grey."""
-        import cv2
-
-        h, w = self.out_size
-        if image.shape[:2] != (h, w):
-            image = cv2.resize(image, (w, h), interpolation=cv2.INTER_AREA)
-        if image.ndim == 2:
-            image = image[:, :, None]
-        if self.channels == 1:
-            if image.shape[2] == 3:
-                image = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)[:, :, None]
-        elif image.shape[2] == 1:
-            image = np.repeat(image, 3, axis=2)
-        else:
-            image = cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
-        return np.ascontiguousarray(image, dtype=np.uint8)
+        return convert(image, self.out_size, self.channels)
 
     def _store(self, image: np.ndarray, t: float) -> None:
         frame = Frame(image=self.convert(image), t=t, seq=self.frames)

@@ -147,23 +147,16 @@ def make_step(config: TeleopConfig = TeleopConfig()) -> Callable:
     return step
 
 
-def grey(image: np.ndarray, shape: tuple[int, int, int] = IMAGE_SHAPE) -> np.ndarray:
-    """A camera frame as seed B's input: Rec. 601 grey, resized (INTER_AREA), uint8 [64, 64, 1].
+def grey(image: np.ndarray) -> np.ndarray:
+    """An RGB frame (the fake's) or a grey one as seed B's input, uint8 [64, 64, 1]: the
+    webcam grabber's own conversion (`curio.robot.camera.convert`: INTER_AREA, Rec. 601 grey).
 
     >>> grey(np.full((120, 160, 3), 200, np.uint8)).shape
     (64, 64, 1)
     """
-    image = np.asarray(image)
-    if image.shape == shape and image.dtype == np.uint8:
-        return image
-    if image.ndim == 3 and image.shape[-1] == 3:  # RGB, as the camera and the fake hand it over
-        image = image.astype(np.float32) @ np.array([0.299, 0.587, 0.114], np.float32)
-    image = np.asarray(image, np.float32).reshape(image.shape[:2])
-    if image.shape != shape[:2]:
-        import cv2
+    from curio.robot.camera import convert
 
-        image = cv2.resize(image, (shape[1], shape[0]), interpolation=cv2.INTER_AREA)
-    return np.clip(np.rint(image), 0, 255).astype(np.uint8).reshape(shape)
+    return convert(np.asarray(image), IMAGE_SHAPE[:2], IMAGE_SHAPE[2], bgr=False)
 
 
 def recorder(writer) -> Callable:
