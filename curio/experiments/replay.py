@@ -1,6 +1,6 @@
 """Offline replay: rerun a horde over a recorded (or simulated) log under `lax.scan`.
 
-A robot log (`curio.robot.log`) holds, for every 30 ms cycle, the agent's active features by
+A robot log (`curio.log`) holds, for every 30 ms cycle, the agent's active features by
 group (`x/<group>`), its signals, the action it chose and that action's μ. That is all a horde
 needs to relearn every prediction off-line, far faster than real time: the same GVFs the robot
 learned (their δ can be checked against the logged δ), or thousands of new questions about the
@@ -77,7 +77,7 @@ def load_transitions(log_dir) -> Transitions:
       ValueError: not a log, or a log without the fields replay needs (features, signals,
         action, μ).
     """
-    from curio.robot import log as robot_log
+    from curio import log as robot_log
 
     lg = robot_log.read(log_dir)
     meta, rec = lg.meta, lg.records
@@ -435,12 +435,11 @@ def simulate_log(
     import pathlib
 
     from curio import envs
-    from curio.experiments.surprise_agent import SIGNALS, SurpriseAgent
-    from curio.robot import cli as robot_cli
-    from curio.robot import log as robot_log
+    from curio import log as robot_log
+    from curio.agents.surprise import SIGNALS, SurpriseAgent, agent_config
 
     text = pathlib.Path(config_path).read_text()
-    agent = SurpriseAgent(robot_cli.parse_config(text, config_path).agent)
+    agent = SurpriseAgent(agent_config(text, config_path))
     env = envs.Pen()
     key = jax.random.PRNGKey(seed)
     k_env, k_agent, k_run = jax.random.split(key, 3)

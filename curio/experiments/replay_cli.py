@@ -107,17 +107,16 @@ def _replay(args: argparse.Namespace) -> int:
         return 2
 
     if args.gvfs is None:
-        from curio.experiments.surprise_agent import SurpriseAgent
-        from curio.robot import cli as robot_cli
-        from curio.robot import log as robot_log
+        from curio import log as robot_log
+        from curio.agents.surprise import SurpriseAgent, agent_config
 
         meta = robot_log.read(log_dir).meta
         try:
-            config = robot_cli.parse_config(meta["config_text"], f"{log_dir}/meta.json")
+            config = agent_config(meta["config_text"], f"{log_dir}/meta.json")
         except (KeyError, ValueError) as err:
             print(f"curio replay: the log's config: {err}", file=sys.stderr)
             return 2
-        agent = SurpriseAgent(config.agent)
+        agent = SurpriseAgent(config)
         h, pi, what = agent.horde, agent.pi, "the agent's GVFs"
     else:
         spec, pi = replay.wide_spec(tr, args.gvfs)

@@ -569,7 +569,7 @@ def load_demonstrations(
 
 
 def _demonstrations_from_robot(path: pathlib.Path, *, speed_step: float, max_speed: float):
-    from curio.robot import log
+    from curio import log
 
     r = log.read(path).records
     fields = ("decision", "image", "speeds", "action", "held")
@@ -646,16 +646,16 @@ def teleop(
     speeds = jnp.zeros(2, jnp.float32)
     show = show or _show_terminal
     images, actions = [], []
-    from curio.robot import teleop as robot_teleop
+    from curio.agents import keyboard
 
-    source = iter(keys) if keys is not None else robot_teleop.terminal_keys()
+    source = iter(keys) if keys is not None else keyboard.terminal_keys()
     for key in source:
-        if key == robot_teleop.QUIT_KEY or len(actions) >= decisions:
+        if key == keyboard.QUIT_KEY or len(actions) >= decisions:
             break
-        if key not in robot_teleop.KEYS:
+        if key not in keyboard.KEYS:
             continue
         frame = np.asarray(state.obs["image"])
-        a = robot_teleop.KEYS[key]
+        a = keyboard.KEYS[key]
         images.append(frame)
         actions.append(a)
         speeds = act.apply_action(speeds, jnp.int32(a), step=w.speed_step, max_speed=w.max_speed)
@@ -1066,7 +1066,7 @@ def run(
     Returns:
       the metrics dict.
     """
-    from curio.experiments.checkpoint import Checkpointer
+    from curio.agents.checkpoint import Checkpointer
 
     config = _with_world_speeds(config)
     out = pathlib.Path(out)

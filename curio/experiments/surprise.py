@@ -24,9 +24,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from curio.agents.surprise import RANGES, AgentConfig, SurpriseAgent
 from curio.config import check_table
 from curio.experiments import surprise_metrics as sm
-from curio.experiments.surprise_agent import AgentConfig, SurpriseAgent
 
 __all__ = ["RunConfig", "SurpriseConfig", "load_config", "run"]
 
@@ -88,33 +88,8 @@ _RANGES: dict[str, dict[str, tuple]] = {
         "chunk_steps": (1, None),
         "seed": (0, 2**31 - 1),
     },
-    "agent": {
-        "alpha": (0.0, None),
-        "beta": (0.0, None),
-        "lam": (0.0, 1.0),
-        "rotation_gamma": (0.0, 1.0),
-        "forward_gamma": (0.0, 1.0),
-        "surprise_decay": (1e-6, 1.0),
-        "surprise_eps": (0.0, None),
-        "progress_decay": (1e-6, 1.0),
-        "tau": (None, None),
-        "k": (1, None),
-        "current_scale": (1.0, None),
-        "current_trace_decay": (0.0, 1.0),
-        "trace_tiles": (1, None),
-        "pixels": (1, 120 * 160),
-        "pixel_tiles": (1, 256),
-        "pixel_tile_width": (1, 256),
-        "drive_speed": (0.0, 0.5),
-        "turn_speed": (0.0, 0.5),
-        "p_rotate": (1e-6, 1.0),
-        "mean_rotate_steps": (1.0, None),
-        "turn_steps": (1, None),
-        "epsilon": (0.0, 1.0),
-    },
+    "agent": RANGES,
 }
-# the agent's ranges, for other configs that carry an [agent] table (configs/robot_create.toml)
-AGENT_RANGES = _RANGES["agent"]
 
 
 def load_config(path: str | pathlib.Path) -> SurpriseConfig:
@@ -238,7 +213,7 @@ def run(
     Returns:
       The metrics dict, or None when stopped early.
     """
-    from curio.experiments.checkpoint import Checkpointer
+    from curio.agents.checkpoint import Checkpointer
 
     if seeds < 1:
         raise ValueError(f"seeds must be at least 1, got {seeds}")

@@ -76,21 +76,20 @@ def parse_config(text: str, path: str | pathlib.Path = "<config>") -> RobotRunCo
     """
     import tomllib
 
+    from curio.agents import surprise
     from curio.config import check_table
-    from curio.experiments import surprise
-    from curio.experiments.surprise_agent import AgentConfig
     from curio.robot.loop import ROBOT_RANGES, RobotConfig
 
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise ValueError(f"{path}: cannot read the config: {err}") from err
-    sections = {"agent": AgentConfig, "robot": RobotConfig}
+    sections = {"agent": surprise.AgentConfig, "robot": RobotConfig}
     for name in data:
         if name not in sections:
             raise ValueError(f"{path}: unknown section [{name}]; allowed: {sorted(sections)}")
-    # the agent's ranges are the surprise experiment's, so both files are checked alike
-    ranges = {"agent": surprise.AGENT_RANGES, "robot": ROBOT_RANGES}
+    # the agent's own ranges, so this file and the surprise experiment's are checked alike
+    ranges = {"agent": surprise.RANGES, "robot": ROBOT_RANGES}
     built = {
         name: cls(**check_table(path, name, cls, data.get(name, {}), ranges[name]))
         for name, cls in sections.items()
@@ -300,16 +299,18 @@ def run(
     import jax
     import numpy as np
 
-    from curio.experiments.checkpoint import Checkpointer
-    from curio.experiments.surprise_agent import SIGNALS, SurpriseAgent
-    from curio.robot import log, oi
+    from curio import log
+    from curio.agents.checkpoint import Checkpointer
+    from curio.agents.surprise import SIGNALS, SurpriseAgent
+    from curio.robot import oi
     from curio.robot.camera import Camera
     from curio.robot.link import Link
     from curio.robot.loop import Loop, make_step
     from curio.robot.view import View
 
     if teleop:
-        from curio.robot import teleop as keyboard
+        from curio.agents import keyboard
+        from curio.robot import teleop as teleop_shell
 
     rc = config.robot
     the_model = oi.MODELS[model]
@@ -365,7 +366,7 @@ def run(
             step = make_step(keyboard.make_step(drive), key)
             demo = log.Writer(out / "demo", meta, chunk_records=8)  # about 1 s of decisions
             extra = dict(
-                checkpointer=None, not_taken=keyboard.not_taken, trainer=keyboard.recorder(demo)
+                checkpointer=None, not_taken=keyboard.not_taken, trainer=teleop_shell.recorder(demo)
             )
         else:
             agent = SurpriseAgent(config.agent)
@@ -438,7 +439,7 @@ def run(
                 f"stops, x ends; recording decisions in {out / 'demo'}",
                 file=err,
             )
-            keyboard.start_keys(loop, keys)
+            teleop_shell.start_keys(loop, keys)
         injector = _Injector(handle, plan)
         try:
             injector.start()

@@ -389,12 +389,12 @@ class Loop:
       link: `latest()`, `drive(left, right)`, `stop_wheels()`, `stats()`, `close()`
         (`curio.robot.link.Link`).
       camera: `latest() -> Frame | None` (`curio.robot.camera.Camera` or the fake's).
-      writer: `append(record)`, `flush()`, `close()` (`curio.robot.log.Writer`).
+      writer: `append(record)`, `flush()`, `close()` (`curio.log.Writer`).
       config: RobotConfig.
       model: the `oi.Model` (for the observation and the packet names).
       stream_ids: the packet ids the link streams (default the model's).
       checkpointer: optional `save(step, tree)` and `close()`
-        (`curio.experiments.checkpoint.Checkpointer`); the state is saved as a dict of its
+        (`curio.agents.checkpoint.Checkpointer`); the state is saved as a dict of its
         non-empty leaves by position.
       trainer: optional `fn(queue)` run on its own thread (see the module docstring).
       not_taken: optional `(state) -> state`, applied after a cycle whose command the watchdog

@@ -9,11 +9,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from curio.agents.surprise import AgentConfig, SurpriseAgent
 from curio.cli import main
 from curio.core import horde
 from curio.core.fast_horde import FastHorde
 from curio.experiments import replay, replay_kernel
-from curio.experiments.surprise_agent import AgentConfig, SurpriseAgent
 
 STEPS = 240
 
@@ -57,7 +57,7 @@ def test_a_lost_chunk_cuts_the_stream_there(log_dir, tmp_path):
 
 
 def test_watchdog_holds_are_not_learned_from(log_dir, tmp_path):
-    from curio.robot import log as robot_log
+    from curio import log as robot_log
 
     lg = robot_log.read(log_dir)
     out = tmp_path / "held"

@@ -19,8 +19,8 @@ import numpy as np
 import pytest
 
 from curio import cli
+from curio.agents.checkpoint import Checkpointer
 from curio.experiments import rooms
-from curio.experiments.checkpoint import Checkpointer
 from curio.models import LearnerConfig, LearnerState, TrainInfo, replay
 from curio.models import reward as reward_lib
 

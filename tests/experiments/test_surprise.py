@@ -188,7 +188,7 @@ def test_agent_step_is_one_jitted_function_on_a_create_observation():
     import jax
 
     from curio import envs
-    from curio.experiments.surprise_agent import AgentConfig, SurpriseAgent
+    from curio.agents.surprise import AgentConfig, SurpriseAgent
     from tests.helpers import assert_compiles_once
 
     env, agent = envs.Pen(), SurpriseAgent(AgentConfig())

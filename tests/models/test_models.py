@@ -11,7 +11,7 @@ import optax
 import pytest
 from flax import nnx
 
-from curio.experiments.checkpoint import Checkpointer
+from curio.agents.checkpoint import Checkpointer
 from curio.models import (
     Autoencoder,
     ForwardModel,

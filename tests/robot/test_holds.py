@@ -9,7 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from curio.experiments.surprise_agent import SurpriseAgent
+from curio.agents.surprise import SurpriseAgent
 from curio.robot import cli, log, oi
 from curio.robot.loop import RobotConfig, Watchdog
 from curio.robot.types import Frame, SensorFrame

@@ -24,7 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from curio.robot import log
+from curio import log
 from curio.robot.loop import Loop, RobotConfig, Schedule, Watchdog, make_step
 from curio.robot.types import Frame, LinkStats, SensorFrame
 
@@ -488,7 +488,7 @@ def test_the_observation_has_the_simulated_worlds_keys_dtypes_and_shapes(tmp_pat
 
 
 def test_seed_as_agent_step_compiles_once_across_cycles():
-    from curio.experiments.surprise_agent import AgentConfig, SurpriseAgent
+    from curio.agents.surprise import AgentConfig, SurpriseAgent
     from curio.robot import oi
     from tests.helpers import count_compiles
 
@@ -513,7 +513,7 @@ def test_seed_as_agent_step_compiles_once_across_cycles():
 
 
 def test_checkpoints_are_written_beside_the_loop_and_at_the_end(tmp_path):
-    from curio.experiments.checkpoint import Checkpointer
+    from curio.agents.checkpoint import Checkpointer
 
     calls = []
     loop, _link, _rec, _calls = make_loop(tmp_path, calls=calls, checkpoint_every_s=0.1)

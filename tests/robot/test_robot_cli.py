@@ -148,7 +148,7 @@ def test_end_to_end_on_the_fake_create_with_every_fault(tmp_path):
         assert set(metrics[key]) == {"p50", "p99", "max"}
         assert 0 < metrics[key]["p50"] <= metrics[key]["p99"] <= metrics[key]["max"]
 
-    from curio.robot import log
+    from curio import log
 
     got = log.read(out / "log")
     assert got.skipped_chunks == []
@@ -166,8 +166,8 @@ def test_end_to_end_on_the_fake_create_with_every_fault(tmp_path):
 
     # the agent learned nothing from the cycles the watchdog held, as a replay skips them: the
     # replayed δ is the logged δ, every fault notwithstanding
+    from curio.agents.surprise import SurpriseAgent
     from curio.experiments import replay
-    from curio.experiments.surprise_agent import SurpriseAgent
 
     tr = replay.load_transitions(out / "log")
     assert tr.skipped >= int(got.records["stopped"][:-1].sum()) > 0
@@ -183,7 +183,7 @@ def test_a_wheel_drop_on_the_fake_is_reported_as_a_drop_to_passive(tmp_path):
     assert proc.returncode == 0, proc.stderr[-4000:]
     assert "dropped from safe to passive (wheel_drop)" in proc.stderr
     assert "1 drops to Passive" in proc.stderr
-    from curio.robot import log
+    from curio import log
 
     records = log.read(out / "log").records
     assert records["passive_drop"].sum() == 1

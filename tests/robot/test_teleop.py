@@ -12,26 +12,28 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from curio import log
+from curio.agents import keyboard
 from curio.experiments import rooms
-from curio.robot import cli, log, teleop
+from curio.robot import cli, teleop
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 
 
 def test_the_keyboard_drives_with_the_rooms_worlds_numbers():
     world = rooms.load_config(ROOT / "configs" / "curious_rooms.toml").world
-    t = teleop.TeleopConfig()
+    t = keyboard.TeleopConfig()
     assert t.decision_cycles == world.action_repeat
     assert (t.speed_step, t.max_speed) == (world.speed_step, world.max_speed)
     with pytest.raises(ValueError, match="decision_cycles"):
-        teleop.TeleopConfig(decision_cycles=0)
+        keyboard.TeleopConfig(decision_cycles=0)
     with pytest.raises(ValueError, match="speed_step"):
-        teleop.TeleopConfig(speed_step=0.6)
+        keyboard.TeleopConfig(speed_step=0.6)
 
 
 def test_a_key_changes_one_wheel_at_the_next_decision_only():
-    step = jax.jit(teleop.make_step(teleop.TeleopConfig(decision_cycles=3)))
-    state, obs, key = teleop.init(), {}, jax.random.PRNGKey(0)
+    step = jax.jit(keyboard.make_step(keyboard.TeleopConfig(decision_cycles=3)))
+    state, obs, key = keyboard.init(), {}, jax.random.PRNGKey(0)
 
     def cycle(state, pending=None):
         if pending is not None:  # what the key thread posts between two cycles
@@ -53,13 +55,13 @@ def test_a_key_changes_one_wheel_at_the_next_decision_only():
     assert int(info.action) == -1 and command == pytest.approx([0.05, 0.0])  # speeds kept
 
     # the watchdog held the wheels: the next decision says so, and the one after does not
-    state = teleop.not_taken(state)
+    state = keyboard.not_taken(state)
     for _ in range(3):
         state, command, info = cycle(state, pending=2 if _ == 0 else None)
     assert bool(info.decision) and bool(info.held) and int(info.action) == 2
     assert command == pytest.approx([0.05, 0.05])
     for _ in range(3):
-        state, command, info = cycle(state, pending=teleop._STOP if _ == 0 else None)
+        state, command, info = cycle(state, pending=keyboard.STOP if _ == 0 else None)
     assert bool(info.decision) and not bool(info.held)
     assert int(info.action) == -1 and command == [0.0, 0.0]  # space stopped both wheels
 
@@ -140,7 +142,7 @@ def test_driving_the_fake_create_records_demonstrations_for_the_rooms(tmp_path):
     # a decision every 4 cycles, from the first
     np.testing.assert_array_equal(r["cycle"], 4 * np.arange(len(r["cycle"])))
     assert metrics["demo_decisions"] == len(r["cycle"]) == -(-metrics["cycles"] // 4)
-    pressed = [teleop.KEYS[c] for c in presses if c in teleop.KEYS]
+    pressed = [keyboard.KEYS[c] for c in presses if c in keyboard.KEYS]
     taken = r["action"][r["action"] >= 0].tolist()
     assert metrics["demo_key_decisions"] == len(taken) >= len(pressed) // 2
     it = iter(pressed)  # in order; under load a key can be overtaken by the next

@@ -13,7 +13,7 @@ import time
 import numpy as np
 import pytest
 
-from curio.robot import log
+from curio import log
 
 
 def _record(i: int) -> dict:
@@ -132,7 +132,7 @@ _CHILD = textwrap.dedent(
     """
     import sys, time
     import numpy as np
-    from curio.robot import log
+    from curio import log
     w = log.Writer(sys.argv[1], {"model": "create2"}, chunk_records=5)
     i = 0
     while True:

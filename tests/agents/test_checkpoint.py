@@ -16,7 +16,7 @@ from absl import logging as absl_logging
 from flax import struct
 from jax import lax
 
-from curio.experiments.checkpoint import Checkpointer
+from curio.agents.checkpoint import Checkpointer
 
 
 @pytest.fixture(autouse=True)
@@ -234,7 +234,7 @@ _DIE_BEFORE_COMMIT = textwrap.dedent(
     """
     import os, sys
     import numpy as np
-    from curio.experiments.checkpoint import Checkpointer
+    from curio.agents.checkpoint import Checkpointer
 
     ckpt = Checkpointer(sys.argv[1])
     ckpt.save(1, {"x": np.arange(3.0)})

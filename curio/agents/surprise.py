@@ -9,6 +9,7 @@ the curious behaviour; the command is a Drive Direct [left, right] in m/s.
 from __future__ import annotations
 
 import dataclasses
+import pathlib
 from typing import NamedTuple
 
 import jax
@@ -16,7 +17,7 @@ import jax.numpy as jnp
 
 from curio.core import behavior, horde, tiles
 
-__all__ = ["AgentConfig", "AgentInfo", "AgentState", "SurpriseAgent"]
+__all__ = ["RANGES", "AgentConfig", "AgentInfo", "AgentState", "SurpriseAgent", "agent_config"]
 
 ROTATION, FORWARD = 0, 1  # the two GVFs, and their target policies, in this order
 SIGNALS = ("current", "one", "bump")
@@ -77,6 +78,53 @@ class AgentConfig:
     mean_rotate_steps: float = 60.0
     turn_steps: int = 40
     epsilon: float = 0.0
+
+
+# allowed ranges of every number of `AgentConfig`: (low, high, closed high); None for no bound.
+# Every file that carries an [agent] table (configs/surprise_pen.toml, configs/robot_create.toml)
+# is checked against these.
+RANGES: dict[str, tuple] = {
+    "alpha": (0.0, None),
+    "beta": (0.0, None),
+    "lam": (0.0, 1.0),
+    "rotation_gamma": (0.0, 1.0),
+    "forward_gamma": (0.0, 1.0),
+    "surprise_decay": (1e-6, 1.0),
+    "surprise_eps": (0.0, None),
+    "progress_decay": (1e-6, 1.0),
+    "tau": (None, None),
+    "k": (1, None),
+    "current_scale": (1.0, None),
+    "current_trace_decay": (0.0, 1.0),
+    "trace_tiles": (1, None),
+    "pixels": (1, 120 * 160),
+    "pixel_tiles": (1, 256),
+    "pixel_tile_width": (1, 256),
+    "drive_speed": (0.0, 0.5),
+    "turn_speed": (0.0, 0.5),
+    "p_rotate": (1e-6, 1.0),
+    "mean_rotate_steps": (1.0, None),
+    "turn_steps": (1, None),
+    "epsilon": (0.0, 1.0),
+}
+
+
+def agent_config(text: str, path: str | pathlib.Path = "<config>") -> AgentConfig:
+    """The `[agent]` table of a TOML text (a config file's, or a robot log's `config_text`),
+    checked against `RANGES`; the file's other tables are not read.
+
+    Raises:
+      ValueError: naming `path`, the key and what is allowed.
+    """
+    import tomllib
+
+    from curio.config import check_table
+
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise ValueError(f"{path}: cannot read the config: {err}") from err
+    return AgentConfig(**check_table(path, "agent", AgentConfig, data.get("agent", {}), RANGES))
 
 
 class AgentState(NamedTuple):

@@ -1,0 +1,99 @@
+"""The layers of docs/design.md: a package never imports one above it, imports inside functions
+included, and the light modules pull in none of the heavy packages a Raspberry Pi must not load."""
+
+from __future__ import annotations
+
+import ast
+import pathlib
+import subprocess
+import sys
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+PACKAGE = ROOT / "curio"
+
+# what each part of curio may import of curio itself (its own modules always); a part not
+# listed here (curio/cli.py, the command's glue) may import everything
+ALLOWED = {
+    "core": {"core"},
+    "reference": {"reference"},
+    "config": set(),
+    "log": set(),
+    "models": {"core", "config"},
+    "envs": {"core", "config"},
+    "agents": {"core", "models", "config"},
+    "robot": {"core", "agents", "envs", "config", "log"},  # envs: the fake Create's world
+    "experiments": {"core", "models", "envs", "agents", "reference", "config", "log"},
+}
+
+
+def _part(path: pathlib.Path) -> str:
+    rel = path.relative_to(PACKAGE).parts
+    return rel[0].removesuffix(".py")
+
+
+def _imports(path: pathlib.Path):
+    """(line, curio sub-package) for every import of curio in `path`, at any depth."""
+    tree = ast.parse(path.read_text(), str(path))
+    here = path.relative_to(ROOT).with_suffix("").parts  # ("curio", "robot", "cli")
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:  # relative: resolve against this module's package
+                base = here[: len(here) - node.level]
+                names = [".".join(base + ((node.module,) if node.module else ()))]
+            else:
+                names = [node.module or ""]
+            if names[0] == "curio":  # `from curio import log`
+                names = [f"curio.{a.name}" for a in node.names]
+        else:
+            continue
+        for name in names:
+            parts = name.split(".")
+            if parts[0] == "curio" and len(parts) > 1:
+                yield node.lineno, parts[1]
+
+
+def _violations(root: pathlib.Path = PACKAGE) -> list[str]:
+    out = []
+    for path in sorted(root.rglob("*.py")):
+        part = _part(path)
+        if part not in ALLOWED:
+            continue
+        for line, target in _imports(path):
+            if target != part and target not in ALLOWED[part]:
+                out.append(f"{path.relative_to(ROOT)}:{line} imports curio.{target}")
+    return out
+
+
+def test_no_package_imports_a_layer_above_it():
+    assert _violations() == []
+
+
+def test_the_check_sees_an_import_hidden_inside_a_function(tmp_path):
+    fake = tmp_path / "curio"
+    (fake / "robot").mkdir(parents=True)
+    (fake / "robot" / "shell.py").write_text(
+        "def later():\n    from curio.experiments import rooms\n    return rooms\n"
+    )
+    global ROOT, PACKAGE
+    saved = ROOT, PACKAGE
+    ROOT, PACKAGE = tmp_path, fake
+    try:
+        assert _violations(fake) == ["curio/robot/shell.py:2 imports curio.experiments"]
+    finally:
+        ROOT, PACKAGE = saved
+
+
+@pytest.mark.parametrize("module", ["curio.core", "curio.agents.surprise", "curio.log"])
+def test_the_light_modules_load_no_heavy_package(module):
+    code = (
+        f"import sys, {module}\n"
+        "heavy = [m for m in ('brax', 'cv2', 'matplotlib', 'flax', 'optax', 'orbax', 'serial')"
+        " if m in sys.modules]\n"
+        "print(','.join(heavy))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == ""
