@@ -10,8 +10,9 @@ Imports only jax and numpy. The public contract (see DESIGN.md):
     j = behavior.switch(key, current, z, tau=0.2)
 """
 
-from curio.core import behavior, gtd, horde, horde_scan, progress, surprise, td, tiles
+from curio.core import behavior, engine, gtd, horde, horde_scan, progress, surprise, td, tiles
 from curio.core.behavior import BehaviorOutput, CuriousState, NonReactiveState
+from curio.core.engine import Engine
 from curio.core.gtd import GTDState
 from curio.core.horde import Horde, HordeInfo, HordeSpec, HordeState, Question
 from curio.core.progress import ProgressInfo, ProgressState
@@ -22,6 +23,7 @@ from curio.core.tiles import HashedTiler, PixelTiler, UniformTiler
 __all__ = [
     "BehaviorOutput",
     "CuriousState",
+    "Engine",
     "GTDState",
     "HashedTiler",
     "Horde",
@@ -37,6 +39,7 @@ __all__ = [
     "TDState",
     "UniformTiler",
     "behavior",
+    "engine",
     "gtd",
     "horde",
     "horde_scan",

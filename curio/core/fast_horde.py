@@ -56,7 +56,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from curio.core import gtd, progress, surprise
+from curio.core import engine, gtd, progress, surprise
 from curio.core.horde import (
     GroupParams,
     GroupState,
@@ -64,8 +64,6 @@ from curio.core.horde import (
     HordeInfo,
     HordeSpec,
     HordeState,
-    _surprise_step,
-    _terminated_gamma,
 )
 
 __all__ = ["FastGroupState", "FastHorde", "FastHordeState", "default_window"]
@@ -249,7 +247,7 @@ class FastHorde:
             raise ValueError(
                 f"state: has {len(state.groups)} groups, this horde has {len(self.groups)}"
             )
-        self.horde._check(state, x, x_next, signals, signals_next, pi, action, mu)
+        self.horde.check(state, x, x_next, signals, signals_next, pi, action, mu)
         spec = self.spec
         outputs, groups = [], []
         for g, lay, gs in zip(self.groups, self._layouts, state.groups, strict=True):
@@ -271,7 +269,7 @@ class FastHorde:
             v0, v_new, new, out = jax.lax.optimization_barrier((gs.v0, v_new, new, out))
             groups.append(new._replace(v0=_write(v0, v_new, g_new)))
             outputs.append(tuple(v.reshape(-1)[: lay.size] for v in out))
-        return FastHordeState(groups=tuple(groups)), self.horde._info(outputs)
+        return FastHordeState(groups=tuple(groups)), self.horde.info(outputs)
 
     def to_horde_state(self, state: FastHordeState) -> HordeState:
         """The same learners as a plain `HordeState`: every deferred update applied.
@@ -597,8 +595,8 @@ def _step(
     cw, ce, ch, cd = fs.c
 
     rho = pi_a[p.policy] / mu
-    gamma = _terminated_gamma(p, signals)
-    gamma_next = _terminated_gamma(p, signals_next)
+    gamma = engine.terminated_gamma(p, signals)
+    gamma_next = engine.terminated_gamma(p, signals_next)
     cumulant = signals_next[p.cumulant]
     lam = p.lam
     decay = rho * gamma * lam
@@ -608,9 +606,9 @@ def _step(
     coefficients = (jnp.sum(fs.c, axis=0) + fs.dd + fs.eh + fs.ee + fs.dexe + fs.mspbe) + jnp.sum(
         fs.C, axis=(0, 1)
     )
-    diverged = fs.diverged | ~jnp.isfinite(coefficients)
-    skipped = ~diverged & ~(jnp.isfinite(delta) & jnp.isfinite(rho) & jnp.isfinite(eh))
-    learn = ~(diverged | skipped)
+    diverged, skipped, learn = engine.step_flags(
+        fs.diverged, jnp.isfinite(coefficients), delta, rho, eh
+    )
     zero = jnp.zeros_like(delta)
 
     # the trace: eₜ = dₑ·eₜ₋₁ + ρₑ·xₜ (cut when skipped, frozen when diverged)
@@ -635,9 +633,7 @@ def _step(
     Ch = (Ch + a_h[None] * Ce).at[slot].add(b_h)
 
     # RUPEE's ⟨δe⟩ ← (1 − r)⟨δe⟩ + rδ·eₜ with its bias-corrected rate (progress.update)
-    beta0 = jnp.asarray(spec.progress_decay, dtype)
-    weight = jnp.where(learn, (1 - beta0) * fs.weight + beta0, fs.weight)
-    rate = jnp.where(learn, beta0 / weight, zero)
+    weight, rate = engine.progress_rate(fs.weight, learn, decay=spec.progress_decay)
     delta_ok = jnp.where(learn, delta, zero)
     rd = rate * delta_ok
     dd = (1 - rate) * fs.dd
@@ -651,12 +647,8 @@ def _step(
     dexe = (1 - rate) * dexe_t + rd * ee
     prediction = wxn + a_w * exn_new + b_w * xnxn  # wₜ₊₁ᵀxₜ₊₁
 
-    surp, z = _surprise_step(fs.surprise, delta_ok, learn=learn, rho=rho, spec=spec)
-
-    nan = jnp.asarray(jnp.nan, dtype)
-    z = jnp.where(diverged, nan, z)
-    rupee = jnp.where(diverged, nan, jnp.sqrt(jnp.abs(mspbe)))
-    mspbe_out = jnp.where(diverged, nan, mspbe)
+    surp, z = engine.surprise_step(fs.surprise, delta_ok, learn=learn, rho=rho, spec=spec)
+    z, rupee, mspbe_out = engine.report(z, mspbe, diverged)
 
     new = fs._replace(
         c=jnp.stack([cw, ce, ch, cd]),

@@ -40,7 +40,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from curio.core import gtd, progress, surprise
+from curio.core import engine, gtd, progress, surprise
 from curio.core._checks import check_range, check_scalar, check_shape
 
 __all__ = [
@@ -410,7 +410,10 @@ class Horde:
             )
         return HordeState(groups=tuple(groups))
 
-    def _check(self, state, x, x_next, signals, signals_next, pi, action, mu) -> None:
+    def check(self, state, x, x_next, signals, signals_next, pi, action, mu) -> None:
+        """Raise a ValueError naming the argument when a step's inputs do not fit this horde
+        (shapes, index dtypes and ranges, ρ's parts); concrete values are range-checked, traced
+        ones only by shape. Every engine over this layout checks its inputs with it."""
         if len(state.groups) != len(self.groups):
             raise ValueError(
                 f"state: has {len(state.groups)} groups, this horde has {len(self.groups)}"
@@ -490,7 +493,7 @@ class Horde:
           architecture for learning knowledge from unsupervised sensorimotor interaction", 2011.
           White, Modayil & Sutton, "Surprise and Curiosity for Big Data Robotics", 2014.
         """
-        self._check(state, x, x_next, signals, signals_next, pi, action, mu)
+        self.check(state, x, x_next, signals, signals_next, pi, action, mu)
         spec = self.spec
         outputs, groups = [], []
         for g, gs in zip(self.groups, state.groups, strict=True):
@@ -510,9 +513,9 @@ class Horde:
             )
             groups.append(new)
             outputs.append(out)
-        return HordeState(groups=tuple(groups)), self._info(outputs)
+        return HordeState(groups=tuple(groups)), self.info(outputs)
 
-    def _info(self, outputs) -> HordeInfo:
+    def info(self, outputs) -> HordeInfo:
         """HordeInfo in question order from each group's (δ, z, rupee, mspbe, prediction, ρ,
         skipped, diverged, policy) outputs, with the surprise of each target policy."""
         cat = [jnp.concatenate(parts)[self._inverse] for parts in zip(*outputs, strict=True)]
@@ -560,34 +563,6 @@ class Horde:
         return HordeState(groups=tuple(groups))
 
 
-def _terminated_gamma(params: GroupParams, signals):
-    """γ per GVF at a state: 0 where the GVF's terminal signal is non-zero, else its γ."""
-    has_terminal = params.terminal >= 0
-    flag = signals[jnp.maximum(params.terminal, 0)] != 0
-    return jnp.where(has_terminal & flag, jnp.zeros_like(params.gamma), params.gamma)
-
-
-def _surprise_step(state: surprise.SurpriseState, delta, *, learn, rho, spec: HordeSpec):
-    """The surprise statistics after one step, and the Z each learner reports.
-
-    Only steps that are learned from count; with `spec.surprise_on_policy`, only those whose
-    action the GVF's target policy could take (ρ > 0). A step that does not count leaves the
-    statistics as they were and reports the Z they give.
-    """
-    surp, z = surprise.update(
-        state,
-        delta,
-        decay=spec.surprise_decay,
-        eps=spec.surprise_eps,
-        unsigned=spec.unsigned_surprise,
-    )
-    counted = learn & (rho > 0) if spec.surprise_on_policy else learn
-    surp = jax.tree.map(lambda new, old: jnp.where(counted, new, old), surp, state)
-    z_kept = surp.mean / jnp.sqrt(surp.var + jnp.asarray(spec.surprise_eps, surp.mean.dtype))
-    z_kept = jnp.abs(z_kept) if spec.unsigned_surprise else z_kept
-    return surp, jnp.where(counted, z, z_kept)
-
-
 def _group_update(gs: GroupState, *, idx, idx_next, signals, signals_next, pi_a, mu, spec):
     """The batched GTD(λ) step of one feature group on shared active indices.
 
@@ -605,8 +580,8 @@ def _group_update(gs: GroupState, *, idx, idx_next, signals, signals_next, pi_a,
     x_next = jnp.zeros((1, n), dtype).at[0, idx_next].add(1, mode="clip")
 
     rho = pi_a[p.policy] / mu
-    gamma = _terminated_gamma(p, signals)
-    gamma_next = _terminated_gamma(p, signals_next)
+    gamma = engine.terminated_gamma(p, signals)
+    gamma_next = engine.terminated_gamma(p, signals_next)
     cumulant = signals_next[p.cumulant]
     lam = p.lam
 
@@ -621,9 +596,8 @@ def _group_update(gs: GroupState, *, idx, idx_next, signals, signals_next, pi_a,
 
     # a non-finite element of w makes Σw non-finite, and one of e or h makes e·h non-finite
     # (∞·0 is NaN), so a state that overflowed on an earlier step is caught here
-    diverged = gs.diverged | ~jnp.isfinite(jnp.sum(w, axis=1)) | ~jnp.isfinite(e_dot_h)
-    skipped = ~diverged & ~(jnp.isfinite(delta) & jnp.isfinite(rho) & jnp.isfinite(eh))
-    learn = ~(diverged | skipped)
+    state_finite = jnp.isfinite(jnp.sum(w, axis=1)) & jnp.isfinite(e_dot_h)
+    diverged, skipped, learn = engine.step_flags(gs.diverged, state_finite, delta, rho, eh)
 
     def coef(value, otherwise=0.0):
         return jnp.where(learn, value, otherwise)[:, None]
@@ -635,20 +609,15 @@ def _group_update(gs: GroupState, *, idx, idx_next, signals, signals_next, pi_a,
     learner = gtd.GTDState(w=w_new, h=h_new, e=e_new)
 
     delta_ok = jnp.where(learn, delta, 0.0)
-    surp, z = _surprise_step(gs.surprise, delta_ok, learn=learn, rho=rho, spec=spec)
+    surp, z = engine.surprise_step(gs.surprise, delta_ok, learn=learn, rho=rho, spec=spec)
 
     # progress.update for every GVF, written out so ⟨δe⟩ is rewritten in the same single pass
-    beta0 = jnp.asarray(spec.progress_decay, dtype)
-    weight = jnp.where(learn, (1 - beta0) * gs.progress.weight + beta0, gs.progress.weight)
-    rate = jnp.where(learn, beta0 / weight, 0.0)
+    weight, rate = engine.progress_rate(gs.progress.weight, learn, decay=spec.progress_decay)
     dex = (1 - rate)[:, None] * gs.progress.dex + (rate * delta_ok)[:, None] * e_new
     mspbe = jnp.sum(dex * h_new, axis=1)
     prog = progress.ProgressState(dex=dex, weight=weight)
 
-    nan = jnp.asarray(jnp.nan, dtype)
-    z = jnp.where(diverged, nan, z)
-    rupee = jnp.where(diverged, nan, jnp.sqrt(jnp.abs(mspbe)))
-    mspbe = jnp.where(diverged, nan, mspbe)
+    z, rupee, mspbe = engine.report(z, mspbe, diverged)
     prediction = jnp.sum(w_new[:, idx_next], axis=1)
 
     new = gs._replace(learner=learner, surprise=surp, progress=prog, diverged=diverged)

@@ -41,8 +41,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from curio.core import gtd, progress, surprise
-from curio.core.horde import Horde, HordeState, _terminated_gamma
+from curio.core import engine, gtd, progress, surprise
+from curio.core.horde import Horde, HordeState
 
 __all__ = ["scan"]
 
@@ -179,7 +179,7 @@ def _knowns(params, stream, pi, action, dtype):
     else:
         pi_a = jnp.take_along_axis(pi, action[:, None, None], axis=2)[:, :, 0]
     rho = pi_a[:, params.policy] / mu[:, None]
-    gamma = jax.vmap(lambda s: _terminated_gamma(params, s))(signals)  # [T + 1, M]
+    gamma = jax.vmap(lambda s: engine.terminated_gamma(params, s))(signals)  # [T + 1, M]
     cumulant = signals[1:, params.cumulant]
     return jnp.stack([rho, gamma[:-1], gamma[1:], cumulant], axis=1)
 
@@ -209,27 +209,20 @@ def _scalars(sums, known, scalars, diverged, p, spec):
     the diverged flags, δ)."""
     wx, wx_next, xh, e_dot_h = sums[0], sums[1], sums[2], sums[3]
     rho, gamma, gamma_next, cumulant = known[0], known[1], known[2], known[3]
-    dtype = wx.dtype
     lam = p.lam
     decay = rho * gamma * lam
     eh = decay * e_dot_h + rho * xh
     delta = cumulant + gamma_next * wx_next - wx
 
-    diverged = diverged | ~jnp.isfinite(e_dot_h)
-    skipped = ~diverged & ~(jnp.isfinite(delta) & jnp.isfinite(rho) & jnp.isfinite(eh))
-    learn = ~(diverged | skipped)
+    diverged, skipped, learn = engine.step_flags(diverged, jnp.isfinite(e_dot_h), delta, rho, eh)
     zero = jnp.zeros_like(delta)
     delta_ok = jnp.where(learn, delta, zero)
 
     mean, var, weight = scalars[0], scalars[1], scalars[2]
-    kappa = jnp.asarray(spec.surprise_decay, dtype)
-    diff = delta_ok - mean
-    counted = learn & (rho > 0) if spec.surprise_on_policy else learn
-    mean_new = jnp.where(counted, mean + kappa * diff, mean)
-    var_new = jnp.where(counted, (1 - kappa) * (var + kappa * jnp.square(diff)), var)
-    beta0 = jnp.asarray(spec.progress_decay, dtype)
-    weight_new = jnp.where(learn, (1 - beta0) * weight + beta0, weight)
-    rate = jnp.where(learn, beta0 / weight_new, zero)
+    surp, _ = engine.surprise_step(
+        surprise.SurpriseState(mean=mean, var=var), delta_ok, learn=learn, rho=rho, spec=spec
+    )
+    weight_new, rate = engine.progress_rate(weight, learn, decay=spec.progress_decay)
 
     def coef(value, otherwise=zero):
         return jnp.where(learn, value, otherwise)
@@ -246,7 +239,7 @@ def _scalars(sums, known, scalars, diverged, p, spec):
             rate * delta_ok,
         ]
     )
-    return coefs, jnp.stack([mean_new, var_new, weight_new]), diverged, delta
+    return coefs, jnp.stack([surp.mean, surp.var, weight_new]), diverged, delta
 
 
 def _vectors(vectors, x, x_next, c):
