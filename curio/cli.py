@@ -53,6 +53,13 @@ def build_parser() -> argparse.ArgumentParser:
         prog="curio",
         description="Curiosity-driven, off-policy, life-long robot learning in JAX.",
     )
+    parser.add_argument(
+        "--no-compile-cache",
+        action="store_true",
+        help="compile every jitted step afresh instead of loading it from the user cache "
+        "(also CURIO_JAX_CACHE=0; the cache lives in $CURIO_JAX_CACHE_DIR, else "
+        "~/.cache/curio/jax)",
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
 
@@ -105,6 +112,9 @@ def _positive_int(text: str) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    from curio import compile_cache
+
+    compile_cache.enable(disabled=args.no_compile_cache)
     return args.run(args)
 
 
