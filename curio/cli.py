@@ -6,6 +6,8 @@ import argparse
 import importlib
 import sys
 
+import curio
+
 
 def _demo(args: argparse.Namespace) -> int:
     from curio.experiments import demo
@@ -48,8 +50,26 @@ def _surprise(args: argparse.Namespace) -> int:
     return 0
 
 
+class _DefaultsFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Help that ends each option with its default, except flags that are off unless given,
+    options that are unset unless given (None), and help that already states its default."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if action.default in (None, False, argparse.SUPPRESS) or "default" in text:
+            return text
+        return super()._get_help_string(action)
+
+
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose --help shows the defaults; sub-commands are made with it too."""
+
+    def __init__(self, *args, formatter_class=_DefaultsFormatter, **kwargs):
+        super().__init__(*args, formatter_class=formatter_class, **kwargs)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="curio",
         description="Curiosity-driven, off-policy, life-long robot learning in JAX.",
     )
@@ -59,6 +79,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="compile every jitted step afresh instead of loading it from the user cache "
         "(also CURIO_JAX_CACHE=0; the cache lives in $CURIO_JAX_CACHE_DIR, else "
         "~/.cache/curio/jax)",
+    )
+    parser.add_argument(
+        "--version", action="version", version=f"%(prog)s {curio.__version__} (curio-robot)"
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True

@@ -42,3 +42,30 @@ def test_core_import_stays_light():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
+
+
+def test_version_is_the_package_version_and_the_distribution_reports_it(capsys):
+    import importlib.metadata
+
+    import curio
+
+    with pytest.raises(SystemExit) as stop:
+        cli.main(["--version"])
+    assert stop.value.code == 0
+    assert capsys.readouterr().out.split()[:2] == ["curio", curio.__version__]
+    assert importlib.metadata.version("curio") == curio.__version__  # pyproject reads it
+
+
+@pytest.mark.parametrize("command", ["surprise", "known-answers", "rooms", "robot", "replay"])
+def test_help_shows_the_defaults(command, capsys):
+    with pytest.raises(SystemExit):
+        cli.main([command, "--help"])
+    text = " ".join(capsys.readouterr().out.split())  # argparse wraps lines
+    expected = {
+        "surprise": "(default: configs/surprise_pen.toml)",
+        "known-answers": "(default: runs/known_answers)",
+        "rooms": "(default: runs/rooms)",
+        "robot": "(default: runs/robot)",
+        "replay": "(default: 8192)",
+    }[command]
+    assert expected in text
