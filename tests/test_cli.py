@@ -53,7 +53,7 @@ def test_version_is_the_package_version_and_the_distribution_reports_it(capsys):
         cli.main(["--version"])
     assert stop.value.code == 0
     assert capsys.readouterr().out.split()[:2] == ["curio", curio.__version__]
-    assert importlib.metadata.version("curio") == curio.__version__  # pyproject reads it
+    assert importlib.metadata.version("curio-robot") == curio.__version__  # pyproject reads it
 
 
 @pytest.mark.parametrize("command", ["surprise", "known-answers", "rooms", "robot", "replay"])

@@ -387,7 +387,7 @@ def _engine(h, engine: str) -> str:
 
         if not replay_kernel.available():
             raise ValueError(
-                "engine 'compiled' needs Numba (pip install 'curio[replay]'); "
+                "engine 'compiled' needs Numba (pip install 'curio-robot[replay]'); "
                 "engine 'scan' needs nothing more"
             )
     return engine

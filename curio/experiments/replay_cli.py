@@ -35,7 +35,7 @@ def add_parser(sub) -> None:
         default="auto",
         help="how the agent's GVFs (or a --gvfs horde of <= 64) are stepped: 'exact' is "
         "Horde.update itself, δ bit for bit the robot's; 'scan' the same arithmetic in fewer XLA "
-        "operations; 'compiled' a Numba loop (curio[replay]); 'auto' compiled if Numba is "
+        "operations; 'compiled' a Numba loop (curio-robot[replay]); 'auto' compiled if Numba is "
         "installed, else scan (default)",
     )
     p.add_argument("--json", metavar="FILE", help="write the figures as JSON")
