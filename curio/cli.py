@@ -102,7 +102,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="seed A's surprise experiment in the simulated pen (Figures 2 and 3)",
         description="Non-reactive, then curious behaviour, then a payload; with a control run.",
     )
-    surprise.add_argument("--config", default="configs/surprise_pen.toml", help="TOML file")
+    surprise.add_argument(
+        "--config", default="surprise_pen", help="a shipped config's name, or a TOML file"
+    )
     surprise.add_argument("--seeds", type=_positive_int, default=1, help="seeds run at once")
     surprise.add_argument("--out", default="runs/surprise", help="run directory")
     surprise.add_argument("--resume", action="store_true", help="continue from a checkpoint")
@@ -135,10 +137,34 @@ def _positive_int(text: str) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if getattr(args, "config", None) is not None:  # a shipped config's name, or a file
+        from curio.config import find_config
+
+        try:
+            args.config = str(find_config(args.config))
+        except ValueError as err:
+            print(f"curio {args.command}: {err}", file=sys.stderr)
+            return 2
     from curio import compile_cache
 
     compile_cache.enable(disabled=args.no_compile_cache)
-    return args.run(args)
+    try:
+        return args.run(args)
+    except ModuleNotFoundError as err:
+        needs = _NEEDS.get((err.name or "").split(".")[0])
+        if needs is None:
+            raise
+        print(f"curio {args.command}: {err.name} is not installed; {needs}", file=sys.stderr)
+        return 2
+
+
+# what to install for a module that an optional part of curio needs
+_NEEDS = {
+    "brax": "pip install curio-robot installs it (or: pip install 'brax>=0.14,<0.15')",
+    "serial": "pip install 'curio-robot[robot]'",
+    "cv2": "pip install 'curio-robot[robot]'",
+    "numba": "pip install 'curio-robot[replay]'",
+}
 
 
 if __name__ == "__main__":

@@ -4,15 +4,50 @@ A section is a frozen dataclass; each key of its table must be one of the datacl
 of the type of that field's default (bool, int, float, or a tuple of strings given as a list),
 and, for numbers, finite and within the section's (low, high) bounds. Errors name the file, the
 key and what is allowed.
+
+The shipped config files live in `curio/configs/` (inside the package, so they travel in the
+wheel; the repository's `configs/` is a link to them); `find_config` finds one by name.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import pathlib
 from typing import Any
 
-__all__ = ["check_table", "check_value"]
+__all__ = ["SHIPPED", "check_table", "check_value", "find_config", "shipped_configs"]
+
+SHIPPED = pathlib.Path(__file__).resolve().parent / "configs"
+
+
+def shipped_configs() -> list[str]:
+    """The names of the config files shipped with curio (`surprise_pen`, ...), sorted."""
+    return sorted(p.stem for p in SHIPPED.glob("*.toml"))
+
+
+def find_config(name_or_path: str | pathlib.Path) -> pathlib.Path:
+    """The config file that `name_or_path` means.
+
+    In this order: an existing file at that path; a shipped config of that name, with or
+    without `.toml` (`surprise_pen`); `configs/NAME.toml`, the spelling the docs use for the
+    shipped files (the repository's `configs/` is a link to them), from any directory.
+
+    Raises:
+      ValueError: no such file and no shipped config of that name; it lists the shipped ones.
+    """
+    path = pathlib.Path(name_or_path)
+    if path.is_file():
+        return path
+    shipped = SHIPPED / f"{path.stem}.toml"
+    by_name = path.parent == pathlib.Path(".") and path.suffix in ("", ".toml")
+    as_documented = path.parent == pathlib.Path("configs") and path.suffix == ".toml"
+    if (by_name or as_documented) and shipped.is_file():
+        return shipped
+    raise ValueError(
+        f"cannot read the config {str(name_or_path)!r}: no such file, and no shipped config of "
+        f"that name; shipped: {', '.join(shipped_configs())} (or give a path to a TOML file)"
+    )
 
 
 def check_value(where: str, value: Any, default: Any, bounds: tuple | None) -> Any:

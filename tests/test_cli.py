@@ -62,7 +62,7 @@ def test_help_shows_the_defaults(command, capsys):
         cli.main([command, "--help"])
     text = " ".join(capsys.readouterr().out.split())  # argparse wraps lines
     expected = {
-        "surprise": "(default: configs/surprise_pen.toml)",
+        "surprise": "(default: surprise_pen)",
         "known-answers": "(default: runs/known_answers)",
         "rooms": "(default: runs/rooms)",
         "robot": "(default: runs/robot)",

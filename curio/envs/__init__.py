@@ -9,7 +9,17 @@
 Both are registered with brax as "curio_pen" and "curio_rooms" (`brax.envs.get_environment`).
 """
 
-from brax import envs as _brax_envs
+try:
+    from brax import envs as _brax_envs
+except ModuleNotFoundError as _err:
+    if (_err.name or "").split(".")[0] != "brax":
+        raise
+    # one line that says what to install, rather than a traceback that ends in brax's name
+    raise ModuleNotFoundError(
+        "curio.envs (the simulated worlds) needs brax, a dependency of curio-robot: "
+        "pip install curio-robot, or pip install 'brax>=0.14,<0.15'",
+        name="brax",
+    ) from None
 
 from curio.envs import camera, create, geometry
 from curio.envs.camera import PEN_CAMERA, ROOMS_CAMERA, Camera, WallSet

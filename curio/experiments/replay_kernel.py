@@ -15,8 +15,8 @@ then e, w, h and ⟨δe⟩ rewritten as the old vector plus scalar multiples of 
 Sums may be reassociated (so they vectorise) and multiply-adds fused, so the results equal
 `Horde.update`'s to floating-point rounding; the tests hold them to it.
 
-Numba is optional (`pip install curio-robot[replay]`, which `make` installs): without it `available()`
-is False and `curio.experiments.replay` uses `horde_scan`.
+Numba is optional (`pip install curio-robot[replay]`, which `make` installs): without it
+`available()` is False and `curio.experiments.replay` uses `horde_scan`.
 """
 
 from __future__ import annotations

@@ -1,0 +1,70 @@
+"""Finding a config file: a path, a shipped config's name, or the docs' `configs/NAME.toml`."""
+
+from __future__ import annotations
+
+import pathlib
+import subprocess
+import sys
+
+import pytest
+
+from curio import cli
+from curio.config import SHIPPED, find_config, shipped_configs
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+def test_the_shipped_configs_are_in_the_package_and_configs_links_to_them():
+    assert SHIPPED == ROOT / "curio" / "configs"
+    assert shipped_configs() == ["curious_rooms", "robot_create", "surprise_pen"]
+    assert (ROOT / "configs").resolve() == SHIPPED  # configs/NAME.toml in the repository
+
+
+@pytest.mark.parametrize("text", ["surprise_pen", "surprise_pen.toml", "configs/surprise_pen.toml"])
+def test_a_name_finds_the_shipped_file_from_any_directory(text, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert find_config(text) == SHIPPED / "surprise_pen.toml"
+
+
+def test_an_existing_file_wins_over_a_shipped_name(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "surprise_pen.toml").write_text("[run]\n")
+    assert find_config("surprise_pen.toml") == pathlib.Path("surprise_pen.toml")
+    assert find_config(tmp_path / "surprise_pen.toml") == tmp_path / "surprise_pen.toml"
+    mine = tmp_path / "configs" / "surprise_pen.toml"
+    mine.parent.mkdir()
+    mine.write_text("[run]\n")
+    assert find_config("configs/surprise_pen.toml") == pathlib.Path("configs/surprise_pen.toml")
+
+
+@pytest.mark.parametrize("text", ["surprise", "other/surprise_pen.toml", "surprise_pen.json"])
+def test_an_unknown_config_lists_the_shipped_ones(text, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(ValueError, match="shipped: curious_rooms, robot_create, surprise_pen"):
+        find_config(text)
+
+
+def test_the_command_resolves_config_names_and_says_what_is_shipped(capsys):
+    assert cli.main(["surprise", "--config", "surprise"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("curio surprise: cannot read the config 'surprise'")
+    assert "surprise_pen" in err and len(err.strip().splitlines()) == 1
+
+
+def test_without_brax_the_worlds_and_the_command_say_what_to_install(tmp_path):
+    config = tmp_path / "tiny.toml"
+    config.write_text("[run]\nnonreactive_minutes = 0.01\ncurious_minutes = 0.01\n")
+    code = (
+        "import sys; sys.modules['brax'] = None\n"  # as if brax were not installed
+        "try:\n    import curio.envs\nexcept ModuleNotFoundError as err:\n"
+        "    print('envs:', err.name, err)\n"
+        "from curio import cli\n"
+        f"sys.exit(cli.main(['surprise', '--config', {str(config)!r}, '--out', {str(tmp_path)!r}]))"
+    )
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 2, run.stderr
+    assert "envs: brax curio.envs (the simulated worlds) needs brax" in run.stdout
+    assert run.stderr.strip().splitlines() == [
+        "curio surprise: brax is not installed; pip install curio-robot installs it "
+        "(or: pip install 'brax>=0.14,<0.15')"
+    ]
