@@ -8,13 +8,18 @@ STAMP := $(VENV)/.installed
 
 $(STAMP): pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "make: $(PYTHON) not found; run 'make PYTHON=/path/to/python3.11 ...'"; exit 2; }
+	@echo "make: creating the virtual environment $(VENV) with $(PYTHON)"
 	$(PYTHON) -m venv $(VENV)
+	@echo "make: upgrading pip inside $(VENV)"
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[dev,sim,robot,replay]'
+	@echo "make: installing curio-robot (editable) and its dependencies into $(VENV): jax, flax, brax,"
+	@echo "      OpenCV, numba and the rest, several hundred MB on a first install (minutes)"
+	$(BIN)/python -m pip install --progress-bar on -e '.[dev,robot,replay]'
+	@echo "make: installed; $(BIN)/curio is the command (or: source $(BIN)/activate)"
 	@touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/curio surprise --config configs/surprise_pen.toml --seeds 4 --out runs/surprise --overwrite
+	$(BIN)/curio surprise --config surprise_pen --seeds 4 --out runs/surprise --overwrite
 
 known-answers: $(STAMP)
 	$(BIN)/curio known-answers --out runs/known_answers

@@ -13,6 +13,7 @@ replaces the leftover.
 
 from __future__ import annotations
 
+import logging
 import operator
 import pathlib
 from typing import Any
@@ -22,6 +23,23 @@ import numpy as np
 import orbax.checkpoint as ocp
 
 __all__ = ["Checkpointer"]
+
+
+class _NoWaitWarning(logging.Filter):
+    """Drops orbax's "Waiting for previous save to complete took N seconds" warning.
+
+    orbax's `CheckpointManager.save` logs it (through absl's logger) when the previous,
+    asynchronous save took over a second to finish. A run that saves after every chunk while
+    the next chunk keeps the CPU busy waits that long as a matter of course; the wait is what
+    makes each checkpoint whole before the next, so the warning says nothing to act on, and on a
+    terminal it lands in the middle of the progress bar.
+    """
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return not str(record.msg).startswith("Waiting for previous save to complete")
+
+
+logging.getLogger("absl").addFilter(_NoWaitWarning())
 
 # What orbax may raise while reading a checkpoint that does not fit: wrapped into one ValueError
 # that names the directory and the step. Others (MemoryError, KeyboardInterrupt) pass untouched.

@@ -9,19 +9,10 @@
 Both are registered with brax as "curio_pen" and "curio_rooms" (`brax.envs.get_environment`).
 """
 
-try:
-    from brax import envs as _brax_envs
-except ModuleNotFoundError as _err:
-    if (_err.name or "").split(".")[0] != "brax":
-        raise
-    # one line that says what to install, rather than a traceback that ends in brax's name
-    raise ModuleNotFoundError(
-        "curio.envs (the simulated worlds) needs brax, a dependency of curio-robot: "
-        "pip install curio-robot, or pip install 'brax>=0.14,<0.15'",
-        name="brax",
-    ) from None
-
 from curio.envs import camera, create, geometry
+
+# before the worlds, which import brax: MJX's Warp lines dropped, a missing brax one clear line
+from curio.envs._brax import brax_envs as _brax_envs
 from curio.envs.camera import PEN_CAMERA, ROOMS_CAMERA, Camera, WallSet
 from curio.envs.create import CREATE, CREATE2, BatteryParams, Body
 from curio.envs.pen import Pen

@@ -1273,6 +1273,7 @@ def run(
         **{f"rooms_{p}": v for p, v in rooms.items()},
         **{f"rooms_while_learning_{p}": v for p, v in learning_rooms.items()},
     )
+    _log(progress, "drawing the figures")
     _plots(out, config, ae_train, ae_test, test_at, imit_loss, curves, rooms, poses, metrics)
     _log(progress, f"done in {timings['total']:.0f} s")
     return metrics

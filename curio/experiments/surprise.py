@@ -15,8 +15,6 @@ import itertools
 import json
 import pathlib
 import shutil
-import sys
-import time
 import tomllib
 from typing import Any
 
@@ -26,6 +24,7 @@ import numpy as np
 
 from curio.agents.surprise import RANGES, AgentConfig, SurpriseAgent
 from curio.config import check_table
+from curio.experiments import console
 from curio.experiments import surprise_metrics as sm
 
 __all__ = ["RunConfig", "SurpriseConfig", "load_config", "run"]
@@ -168,20 +167,6 @@ def _make(config: SurpriseConfig):
     return env, agent, init_all, chunk_all
 
 
-def _progress(done: int, total: int, started: float) -> None:
-    width = 30
-    filled = int(width * done / total)
-    elapsed = time.perf_counter() - started
-    eta = elapsed / done * (total - done) if done else float("nan")
-    sys.stderr.write(
-        f"\r  [{'#' * filled}{'.' * (width - filled)}] {done}/{total} chunks, "
-        f"{elapsed:5.1f} s elapsed, ~{eta:4.0f} s left "
-    )
-    if done == total:
-        sys.stderr.write("\n")
-    sys.stderr.flush()
-
-
 def run(
     config: SurpriseConfig,
     out: str | pathlib.Path,
@@ -255,19 +240,19 @@ def run(
         if resume and (latest := ckpt.latest_step()) is not None:
             carry = _unpack(ckpt.restore(latest, like=_pack(carry)), carry)
             first = latest + 1
-        started = time.perf_counter()
+        bar = console.ChunkBar(len(chunks), first=first, enabled=progress)
         for index in range(first, len(chunks)):
             if stop_after_chunks is not None and index >= stop_after_chunks:
                 return None
             start, end = chunks[index]
-            carry, series = chunk_all(carry, start, end - start, keys, control)
+            with bar.chunk():  # the first one compiles
+                carry, series = chunk_all(carry, start, end - start, keys, control)
             arrays = {name: np.asarray(v) for name, v in zip(sm.RUN_KEYS, series, strict=True)}
             tmp = out / "chunks" / f".chunk_{index:05d}.npz"
             np.savez(tmp, **arrays)
             tmp.rename(out / "chunks" / f"chunk_{index:05d}.npz")  # whole, or not there
             ckpt.save(index, _pack(carry))
-            if progress:
-                _progress(index + 1, len(chunks), started)
+            bar.done(index + 1)
 
     parts = [np.load(out / "chunks" / f"chunk_{i:05d}.npz") for i in range(len(chunks))]
     ts = {}
@@ -285,8 +270,9 @@ def run(
     )
     metrics = sm.compute_metrics(ts, schedule)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
-    sm.plot_figure2(ts, schedule, out / "figure2.png")
-    sm.plot_figure3(ts, schedule, out / "figure3.png")
+    with console.stage("drawing figure2.png and figure3.png", enabled=progress):
+        sm.plot_figure2(ts, schedule, out / "figure2.png")
+        sm.plot_figure3(ts, schedule, out / "figure3.png")
     return metrics
 
 
