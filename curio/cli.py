@@ -10,9 +10,9 @@ import curio
 
 
 def _demo(args: argparse.Namespace) -> int:
-    from curio.experiments import demo
+    from curio.experiments import known_answers
 
-    demo.run(args.out, seeds=args.seeds)
+    known_answers.run(args.out, seeds=args.seeds)
     return 0
 
 

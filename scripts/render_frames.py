@@ -5,7 +5,7 @@ trajectory) and `<world>_map.png` (the walls, the rooms and the path of a robot 
 paper's non-reactive behaviour), into `--out` (default docs/images).
 
 Usage:
-  python scripts/render_frames.py [--out docs/images] [--steps 1500] [--seed 0]
+  python scripts/render_frames.py [--out docs/images] [--steps 3000] [--seed 0]
 """
 
 from __future__ import annotations
@@ -62,22 +62,32 @@ def draw(env, name: str, states, out: pathlib.Path) -> list[pathlib.Path]:
     plt.close(fig)
 
     width, height = env.layout.size
-    fig, ax = plt.subplots(figsize=(min(12, 2 + 3 * width / max(height, 1e-6)), 4))
+    fig, ax = plt.subplots(figsize=(min(14, 4.5 + 3 * width / max(height, 1e-6)), 4))
     walls = env.layout.walls
     for (x0, y0, x1, y1), color in zip(walls.segments, walls.colors, strict=True):
         ax.plot([x0, x1], [y0, y1], color=color, lw=3)
+    ax.plot([], [], color="grey", lw=3, label="walls (colour as the camera sees them)")
     for k, (x0, y0, x1, y1) in enumerate(env.layout.rooms):
-        ax.add_patch(plt.Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ls=":", color="grey"))
+        label = "a room's area (entering it counts)" if k == 0 else None
+        ax.add_patch(
+            plt.Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ls=":", color="grey", label=label)
+        )
         ax.text((x0 + x1) / 2, (y0 + y1) / 2, f"room {k}", ha="center", fontsize=8)
-    ax.plot(poses[:, 0], poses[:, 1], lw=0.8, color="black")
+    ax.plot(poses[:, 0], poses[:, 1], lw=0.8, color="black", label="the robot's path")
     ax.plot(*poses[0, :2], "go", label="start")
     ax.plot(*poses[-1, :2], "rs", label="end")
     ax.set_aspect("equal")
-    ax.set_title(f"{name}: {len(poses)} steps of the non-reactive behaviour", fontsize=10)
-    ax.legend(fontsize=8, loc="upper right")
+    ax.set(xlabel="x (m)", ylabel="y (m)")
+    seconds = len(poses) * env.dt
+    ax.set_title(
+        f"{name} from above: {len(poses)} steps ({seconds:.0f} s) of the non-reactive behaviour",
+        fontsize=10,
+    )
+    # beside the map, not over it: every corner of these maps is a wall
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0)
     fig.tight_layout()
     top = out / f"{name}_map.png"
-    fig.savefig(top, dpi=100)
+    fig.savefig(top, dpi=100, bbox_inches="tight")
     plt.close(fig)
     return [view, top]
 
@@ -85,7 +95,7 @@ def draw(env, name: str, states, out: pathlib.Path) -> list[pathlib.Path]:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", default="docs/images", help="directory for the PNGs")
-    parser.add_argument("--steps", type=int, default=1500, help="steps of each roll-out")
+    parser.add_argument("--steps", type=int, default=3000, help="steps of each roll-out")
     parser.add_argument("--seed", type=int, default=0, help="the worlds' key")
     args = parser.parse_args(argv)
     if args.steps < 6:

@@ -12,9 +12,9 @@ from curio import cli
 
 
 def test_demo_writes_metrics_and_figure(tmp_path, capsys):
-    from curio.experiments import demo
+    from curio.experiments import known_answers
 
-    metrics = demo.run(tmp_path, seeds=2, baird_steps=300, walk_steps=2000)
+    metrics = known_answers.run(tmp_path, seeds=2, baird_steps=300, walk_steps=2000)
     out = capsys.readouterr().out
     assert "Baird" in out and "random walk" in out
     saved = json.loads((tmp_path / "metrics.json").read_text())
