@@ -1,6 +1,6 @@
 """curio.core: the pure learning math of GVFs, light enough for a Raspberry Pi.
 
-Imports only jax and numpy. The public contract (see DESIGN.md):
+Imports only jax and numpy. The public contract (see docs/design.md):
 
     from curio.core import gtd, surprise, behavior
     state = gtd.init(num_features)
