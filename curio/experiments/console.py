@@ -22,7 +22,10 @@ from typing import TextIO
 
 import jax.monitoring
 
-__all__ = ["ChunkBar", "stage"]
+__all__ = ["CACHE_HIT_EVENT", "COMPILE_EVENTS", "ChunkBar", "stage"]
+
+# JAX's count of programs loaded from its persistent compilation cache rather than compiled
+CACHE_HIT_EVENT = "/jax/compilation_cache/cache_hits"
 
 # the durations JAX reports for turning a Python function into an executable
 COMPILE_EVENTS = frozenset(
@@ -64,6 +67,7 @@ class ChunkBar:
         self._stream, self._width = stream, width
         self.started = time.perf_counter()
         self.compile_s = 0.0  # every compile inside `chunk()` so far
+        self.cache_hits = 0  # programs loaded from JAX's persistent compilation cache instead
         self.done_count = first
         self._said_compiling = False
 
@@ -77,6 +81,10 @@ class ChunkBar:
         if event in COMPILE_EVENTS:
             self.compile_s += duration
 
+    def _counter(self, event: str, **kwargs) -> None:
+        if event == CACHE_HIT_EVENT:
+            self.cache_hits += 1
+
     @contextlib.contextmanager
     def chunk(self) -> Iterator[None]:
         """Time the compiling that happens inside the block; the first chunk says it compiles."""
@@ -84,16 +92,21 @@ class ChunkBar:
         self._said_compiling = True
         if first:
             self._write("  compiling the chunk program … ")
-        before = self.compile_s
+        before, hits = self.compile_s, self.cache_hits
         jax.monitoring.register_event_duration_secs_listener(self._listener)
+        jax.monitoring.register_event_listener(self._counter)
         try:
             yield
         finally:
             jax.monitoring.unregister_event_duration_listener(self._listener)
+            jax.monitoring.unregister_event_listener(self._counter)
         if first:
-            # compiled here, or nothing to compile (already compiled in this process)
+            # compiled here, loaded from the persistent cache, or already compiled in this process
             took = self.compile_s - before
-            self._write(f"{took:.1f} s\n" if took else "none (compiled earlier in this process)\n")
+            cached = " (loaded from the compilation cache)" if self.cache_hits > hits else ""
+            self._write(
+                f"{took:.1f} s{cached}\n" if took else "none (compiled earlier in this process)\n"
+            )
 
     def running_s(self) -> float:
         """Seconds since the bar began, less the compiling."""

@@ -54,6 +54,18 @@ def test_the_time_left_leaves_out_the_compiling(clock):
     assert out.getvalue().endswith("5/5 chunks,  55.0 s elapsed, ~   0 s left \n")
 
 
+def test_a_program_loaded_from_the_persistent_cache_says_so(clock):
+    out = io.StringIO()
+    bar = console.ChunkBar(2, stream=out)
+    with bar.chunk():
+        jax.monitoring.record_event(console.CACHE_HIT_EVENT)
+        jax.monitoring.record_event_duration_secs(COMPILE, 0.5)
+    assert (
+        out.getvalue()
+        == "  compiling the chunk program … 0.5 s (loaded from the compilation cache)\n"
+    )
+
+
 def test_a_resumed_run_counts_only_its_own_chunks(clock):
     bar = console.ChunkBar(10, first=6, enabled=False)
     with bar.chunk():
