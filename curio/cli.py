@@ -6,11 +6,13 @@ import argparse
 import importlib
 import sys
 
+import curio
+
 
 def _demo(args: argparse.Namespace) -> int:
-    from curio.experiments import demo
+    from curio.experiments import known_answers
 
-    demo.run(args.out, seeds=args.seeds)
+    known_answers.run(args.out, seeds=args.seeds)
     return 0
 
 
@@ -48,8 +50,26 @@ def _surprise(args: argparse.Namespace) -> int:
     return 0
 
 
+class _DefaultsFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Help that ends each option with its default, except flags that are off unless given,
+    options that are unset unless given (None), and help that already states its default."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if action.default in (None, False, argparse.SUPPRESS) or "default" in text:
+            return text
+        return super()._get_help_string(action)
+
+
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose --help shows the defaults; sub-commands are made with it too."""
+
+    def __init__(self, *args, formatter_class=_DefaultsFormatter, **kwargs):
+        super().__init__(*args, formatter_class=formatter_class, **kwargs)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="curio",
         description="Curiosity-driven, off-policy, life-long robot learning in JAX.",
     )
@@ -59,6 +79,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="compile every jitted step afresh instead of loading it from the user cache "
         "(also CURIO_JAX_CACHE=0; the cache lives in $CURIO_JAX_CACHE_DIR, else "
         "~/.cache/curio/jax)",
+    )
+    parser.add_argument(
+        "--version", action="version", version=f"%(prog)s {curio.__version__} (curio-robot)"
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
@@ -79,7 +102,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="seed A's surprise experiment in the simulated pen (Figures 2 and 3)",
         description="Non-reactive, then curious behaviour, then a payload; with a control run.",
     )
-    surprise.add_argument("--config", default="configs/surprise_pen.toml", help="TOML file")
+    surprise.add_argument(
+        "--config", default="surprise_pen", help="a shipped config's name, or a TOML file"
+    )
     surprise.add_argument("--seeds", type=_positive_int, default=1, help="seeds run at once")
     surprise.add_argument("--out", default="runs/surprise", help="run directory")
     surprise.add_argument("--resume", action="store_true", help="continue from a checkpoint")
@@ -112,10 +137,34 @@ def _positive_int(text: str) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if getattr(args, "config", None) is not None:  # a shipped config's name, or a file
+        from curio.config import find_config
+
+        try:
+            args.config = str(find_config(args.config))
+        except ValueError as err:
+            print(f"curio {args.command}: {err}", file=sys.stderr)
+            return 2
     from curio import compile_cache
 
     compile_cache.enable(disabled=args.no_compile_cache)
-    return args.run(args)
+    try:
+        return args.run(args)
+    except ModuleNotFoundError as err:
+        needs = _NEEDS.get((err.name or "").split(".")[0])
+        if needs is None:
+            raise
+        print(f"curio {args.command}: {err.name} is not installed; {needs}", file=sys.stderr)
+        return 2
+
+
+# what to install for a module that an optional part of curio needs
+_NEEDS = {
+    "brax": "pip install curio-robot installs it (or: pip install 'brax>=0.14,<0.15')",
+    "serial": "pip install 'curio-robot[robot]'",
+    "cv2": "pip install 'curio-robot[robot]'",
+    "numba": "pip install 'curio-robot[replay]'",
+}
 
 
 if __name__ == "__main__":

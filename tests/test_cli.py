@@ -12,9 +12,9 @@ from curio import cli
 
 
 def test_demo_writes_metrics_and_figure(tmp_path, capsys):
-    from curio.experiments import demo
+    from curio.experiments import known_answers
 
-    metrics = demo.run(tmp_path, seeds=2, baird_steps=300, walk_steps=2000)
+    metrics = known_answers.run(tmp_path, seeds=2, baird_steps=300, walk_steps=2000)
     out = capsys.readouterr().out
     assert "Baird" in out and "random walk" in out
     saved = json.loads((tmp_path / "metrics.json").read_text())
@@ -42,3 +42,30 @@ def test_core_import_stays_light():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
+
+
+def test_version_is_the_package_version_and_the_distribution_reports_it(capsys):
+    import importlib.metadata
+
+    import curio
+
+    with pytest.raises(SystemExit) as stop:
+        cli.main(["--version"])
+    assert stop.value.code == 0
+    assert capsys.readouterr().out.split()[:2] == ["curio", curio.__version__]
+    assert importlib.metadata.version("curio-robot") == curio.__version__  # pyproject reads it
+
+
+@pytest.mark.parametrize("command", ["surprise", "known-answers", "rooms", "robot", "replay"])
+def test_help_shows_the_defaults(command, capsys):
+    with pytest.raises(SystemExit):
+        cli.main([command, "--help"])
+    text = " ".join(capsys.readouterr().out.split())  # argparse wraps lines
+    expected = {
+        "surprise": "(default: surprise_pen)",
+        "known-answers": "(default: runs/known_answers)",
+        "rooms": "(default: runs/rooms)",
+        "robot": "(default: runs/robot)",
+        "replay": "(default: 8192)",
+    }[command]
+    assert expected in text

@@ -9,9 +9,10 @@
 Both are registered with brax as "curio_pen" and "curio_rooms" (`brax.envs.get_environment`).
 """
 
-from brax import envs as _brax_envs
-
 from curio.envs import camera, create, geometry
+
+# before the worlds, which import brax: MJX's Warp lines dropped, a missing brax one clear line
+from curio.envs._brax import brax_envs as _brax_envs
 from curio.envs.camera import PEN_CAMERA, ROOMS_CAMERA, Camera, WallSet
 from curio.envs.create import CREATE, CREATE2, BatteryParams, Body
 from curio.envs.pen import Pen
