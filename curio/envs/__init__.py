@@ -16,7 +16,7 @@ from curio.envs.camera import PEN_CAMERA, ROOMS_CAMERA, Camera, WallSet
 from curio.envs.create import CREATE, CREATE2, BatteryParams, Body
 from curio.envs.pen import Pen
 from curio.envs.rooms import Rooms
-from curio.envs.world import CreateState, CreateWorld, Layout
+from curio.envs.world import CreateState, CreateWorld, Layout, SensorNoise
 
 __all__ = [
     "CREATE",
@@ -31,6 +31,7 @@ __all__ = [
     "Layout",
     "Pen",
     "Rooms",
+    "SensorNoise",
     "WallSet",
     "camera",
     "create",

@@ -40,7 +40,9 @@ __all__ = [
     "Camera",
     "Hit",
     "WallSet",
+    "add_noise",
     "cast",
+    "noise_field",
     "range_sensor",
     "render",
 ]
@@ -259,11 +261,12 @@ def render(camera: Camera, pose, walls: WallSet) -> jax.Array:
       The image, uint8 [H, W, C].
 
     Note:
-      A flat-shaded raycaster, not a photograph: no lens distortion, noise, exposure, shadows or
+      A flat-shaded raycaster, not a photograph: no lens distortion, exposure, shadows or
       perspective-correct texture; the floor and ceiling are untextured gradients; walls are
       all the same height and a ray stops at the first one it meets. Enough that pixels carry the
       heading (stripes and colours), the distance to walls (strip height, brightness) and the
-      wall in view (colour), which is what the seeds' learners read from a webcam. Colours are
+      wall in view (colour), which is what the seeds' learners read from a webcam. Sensor noise
+      is `add_noise`'s, applied by the world to the rendered frame. Colours are
       computed once per column and per row and chosen per pixel with a comparison, so the cost
       per pixel is one select.
     """
@@ -361,6 +364,69 @@ def _channels(camera: Camera, rgb):
 
 def _to_uint8(value):
     return jnp.round(255 * jnp.clip(value, 0, 1)).astype(jnp.uint8)
+
+
+def noise_field(camera: Camera, seed: int = 0) -> np.ndarray:
+    """A fixed run of standard normal draws, float32 [2·H·W·C], that `add_noise` reads from.
+
+    Drawn once with NumPy from `seed` (a world draws it when it is made): each frame's noise is
+    a stretch of it at an offset drawn for that frame (see `add_noise`).
+    """
+    if not isinstance(camera, Camera):
+        raise ValueError(f"camera: expected a Camera, got {type(camera).__name__}")
+    size = 2 * camera.height * camera.width * camera.channels
+    return np.random.default_rng(seed).standard_normal(size).astype(np.float32)
+
+
+def add_noise(key, image, field, *, pixel_sd, gain_sd) -> jax.Array:
+    """A rendered frame as a cheap webcam delivers it: per-frame gain flicker, per-pixel noise.
+
+        g   = 1 + gain_sd · ε,   ε ~ N(0, 1), one draw a frame      (auto-exposure, gain flicker)
+        n   = field[o : o + N] as [H, W, C],   N = H·W·C,  o uniform in [0, N) a frame
+        out = round(clip(g · image + pixel_sd · n, 0, 255))            as uint8
+
+    Args:
+      key: a `jax.random` key, one a frame.
+      image: the rendered frame, uint8 [H, W, C].
+      field: `noise_field(camera)`, float32 [2·H·W·C].
+      pixel_sd: standard deviation of each pixel's temporal noise, grey levels of 255, [].
+      gain_sd: standard deviation of the frame's relative gain, [].
+
+    Returns:
+      The noisy frame, uint8 [H, W, C]; with pixel_sd = gain_sd = 0, the frame itself.
+
+    Note:
+      Drawing H·W·C normal numbers a frame costs about 30 times as much as rendering the frame
+      on a CPU, so the per-pixel noise is a stretch of one fixed normal sequence at an offset
+      drawn a frame (about as cheap as the render). Within a frame the values are independent
+      across pixels, and each pixel sees a fresh value on every frame (two frames share an
+      offset with probability 1/N); what is lost is the independence of two frames' whole
+      patterns, a shift of each other, which no learner here can read. Noise that stays fixed
+      from frame to frame (fixed-pattern noise) is not modelled: to a learner it is part of the
+      scene.
+
+    References:
+      European Machine Vision Association, "EMVA Standard 1288", release 3.1, 2016 (temporal
+      noise of image sensors, in digital numbers). A machine-vision camera's grey values vary by
+      "four or five" of 256 levels from frame to frame of a still scene (Machine Vision for
+      Users, "Why camera noise matters", 2013): a standard deviation of about 1.5. A cheap
+      webcam's smaller pixels and automatic gain give more; curio's defaults, 3 grey levels a
+      pixel and a 1 % gain flicker a frame, are estimates in that range, not measurements of the
+      seed's camera.
+    """
+    shape = np.shape(image)
+    size = int(np.prod(shape))
+    if len(shape) != 3 or np.shape(field) != (2 * size,):
+        raise ValueError(
+            f"field: expected shape (2·H·W·C,) = ({2 * size},) for an image of shape {shape} "
+            f"[H, W, C], got {np.shape(field)}"
+        )
+    k_gain, k_offset = jax.random.split(key)
+    gain = 1 + jnp.asarray(gain_sd, jnp.float32) * jax.random.normal(k_gain, ())
+    offset = jax.random.randint(k_offset, (), 0, size)
+    noise = jax.lax.dynamic_slice(jnp.asarray(field, jnp.float32), (offset,), (size,))
+    value = gain * jnp.asarray(image).astype(jnp.float32) + pixel_sd * noise.reshape(shape)
+    return jnp.round(jnp.clip(value, 0, 255)).astype(jnp.uint8)
 
 
 def range_sensor(origin, heading, offset_angle, walls: WallSet) -> jax.Array:

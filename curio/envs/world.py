@@ -21,7 +21,7 @@ from curio.envs import camera as cam
 from curio.envs import create
 from curio.envs.geometry import closest_points, nearest_wall, wall_distance, wrap_angle
 
-__all__ = ["CreateState", "CreateWorld", "Layout"]
+__all__ = ["CreateState", "CreateWorld", "Layout", "SensorNoise"]
 
 # bisection steps that find how far along its arc the body can move before touching a wall
 _BISECTIONS = 10
@@ -55,6 +55,54 @@ class Layout:
     start_pose: tuple[float, float, float]
     rooms: np.ndarray
     size: tuple[float, float]
+
+
+@struct.dataclass
+class SensorNoise:
+    """The sensors' noise as a real Create and a cheap webcam give it (a pytree of floats).
+
+    The battery current's own noise is `BatteryParams.noise_sd` (20 mA); these are the rest.
+
+    Attributes:
+      pixel_sd: each pixel's temporal noise, grey levels of 255 (`camera.add_noise`). 3: a
+        cheap webcam; a machine-vision camera varies by 4–5 levels peak to peak (sd ≈ 1.5).
+      gain_sd: relative gain flicker of a whole frame, from automatic exposure and gain
+        (`camera.add_noise`). 0.01: curio's estimate.
+      current_resolution: the current reading's step, mA. The Open Interface sends packet 23
+        as a signed 16-bit integer number of mA, so 1 (0 leaves the reading unrounded).
+      wheel_speed_sd: each wheel's executed speed about the commanded one, m/s, a step, for a
+        wheel commanded to turn (a stopped wheel stays still). 0.005 (5 mm/s, 2.5 % of 0.2 m/s):
+        curio's estimate of the Create's speed control, which the OI does not specify; Drive
+        Direct itself takes whole mm/s. The odometry (packets 19, 20) reports the executed
+        speeds, the velocity packets (41, 42) the commanded ones.
+
+    References:
+      iRobot, "iRobot Create Open Interface (OI) Specification", 2006: packet 23 (Current, mA,
+      signed 16 bits), Drive Direct (opcode 145, mm/s). See `camera.add_noise` for the camera.
+    """
+
+    pixel_sd: float = 3.0
+    gain_sd: float = 0.01
+    current_resolution: float = 1.0
+    wheel_speed_sd: float = 0.005
+
+
+# no noise beyond the battery current's own: the worlds' sensors when `noise` is None
+QUIET = SensorNoise(pixel_sd=0.0, gain_sd=0.0, current_resolution=0.0, wheel_speed_sd=0.0)
+
+
+def quantize(value, resolution):
+    """`value` rounded to a multiple of `resolution` (unchanged where resolution is 0).
+
+        q(v) = resolution · round(v / resolution)
+
+    Args:
+      value: readings, [...].
+      resolution: the step ≥ 0, [] or [...].
+    """
+    resolution = jnp.asarray(resolution, jnp.result_type(value))
+    safe = jnp.where(resolution > 0, resolution, 1)
+    return jnp.where(resolution > 0, safe * jnp.round(value / safe), value)
 
 
 @struct.dataclass
@@ -97,6 +145,9 @@ class CreateWorld(Env):
       battery: the battery model's constants.
       dt: the step, s (the paper's 30 ms cycle).
       fixed_start: start every reset at `layout.start_pose` instead of a pose drawn from the key.
+      noise: the sensors' noise (`SensorNoise()`: a real Create and webcam); None, the
+        default, for exact wheels and camera and an unrounded current (the battery current's
+        own `noise_sd` applies either way).
     """
 
     def __init__(
@@ -108,6 +159,7 @@ class CreateWorld(Env):
         battery: create.BatteryParams | None = None,
         dt: float = 0.03,
         fixed_start: bool = False,
+        noise: SensorNoise | None = None,
     ):
         # the walls have no thickness: a step must be short next to the body, or it could jump
         # a wall between two clearance tests
@@ -123,6 +175,11 @@ class CreateWorld(Env):
         self.battery = create.BatteryParams() if battery is None else battery
         self.dt = float(dt)
         self.fixed_start = bool(fixed_start)
+        if noise is not None and not isinstance(noise, SensorNoise):
+            raise ValueError(f"noise: expected a SensorNoise or None, got {type(noise).__name__}")
+        self.noise = noise
+        # the camera's noise is read from one fixed normal sequence (see `camera.add_noise`)
+        self._noise_field = None if noise is None else cam.noise_field(camera)
         self._walls = jax.tree.map(lambda a: jnp.asarray(a, jnp.float32), layout.walls)
         self._rooms = jnp.asarray(layout.rooms, jnp.float32).reshape(-1, 4)
 
@@ -179,14 +236,20 @@ class CreateWorld(Env):
         """One 30 ms step under the Drive Direct command `action` = [left, right] m/s."""
         ps: CreateState = state.pipeline_state
         command = create.clip_command(jnp.asarray(action, jnp.float32), self.body)
-        v_left, v_right = command[0], command[1]
+        executed = command
+        if self.noise is not None:
+            key, k_wheels = jax.random.split(ps.key)
+            jitter = self.noise.wheel_speed_sd * jax.random.normal(k_wheels, (2,))
+            executed = create.clip_command(jnp.where(command != 0, command + jitter, 0), self.body)
+            ps = ps.replace(key=key)
+        v_left, v_right = executed[0], executed[1]
         moved, stopped = self._free_fraction(ps.pose, v_left, v_right)
         pose = self._at(ps.pose, v_left, v_right, moved)
         blocked = 1.0 - moved
         bump = self._bump(self._at(ps.pose, v_left, v_right, stopped), blocked)
         ps = ps.replace(pose=pose, wheel_velocity=command)
         ps = self._enter_rooms(ps)
-        ps, obs = self._sense(ps, moved=moved, blocked=blocked, bump=bump)
+        ps, obs = self._sense(ps, moved=moved, blocked=blocked, bump=bump, executed=executed)
         return state.replace(pipeline_state=ps, obs=obs)
 
     # --- curio's additions ----------------------------------------------------------------------
@@ -285,10 +348,15 @@ class CreateWorld(Env):
         room = jnp.where(jnp.any(inside), jnp.argmax(inside), -1).astype(jnp.int32)
         return ps.replace(room=room, rooms_entered=ps.rooms_entered | inside)
 
-    def _sense(self, ps: CreateState, *, moved, blocked, bump) -> tuple[CreateState, dict]:
+    def _sense(
+        self, ps: CreateState, *, moved, blocked, bump, executed=None
+    ) -> tuple[CreateState, dict]:
+        """The observation of `ps`; `executed` are the wheel speeds the step ran (default: the
+        commanded ones)."""
         key, k_noise = jax.random.split(ps.key)
         noise = jax.random.normal(k_noise, (2,))  # the current's and the voltage's reading noise
-        v_left, v_right = ps.wheel_velocity[0], ps.wheel_velocity[1]
+        executed = ps.wheel_velocity if executed is None else executed
+        v_left, v_right = executed[0], executed[1]
         current = create.battery_current(
             self.battery,
             v_left=v_left,
@@ -304,8 +372,19 @@ class CreateWorld(Env):
             v_left, v_right, wheel_base=self.body.wheel_base, dt=moved * self.dt
         )
         wall_range = cam.range_sensor(ps.pose[:2], ps.pose[2], _WALL_SENSOR_ANGLE, self._walls)
+        image = cam.render(self.camera, ps.pose, self._walls)
+        if self.noise is not None:
+            key, k_camera = jax.random.split(key)
+            image = cam.add_noise(
+                k_camera,
+                image,
+                self._noise_field,
+                pixel_sd=self.noise.pixel_sd,
+                gain_sd=self.noise.gain_sd,
+            )
+            current = quantize(current, self.noise.current_resolution)
         obs = {
-            "image": cam.render(self.camera, ps.pose, self._walls),
+            "image": image,
             "bump": bump,
             "wall": wall_range - self.body.radius < _WALL_SENSOR_RANGE,
             "distance": jnp.asarray(distance, jnp.float32),
