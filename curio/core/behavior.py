@@ -157,22 +157,26 @@ def _sample(key, probs) -> tuple[jax.Array, jax.Array]:
     return action, probs[action]
 
 
-def switch(key, current, z, *, tau) -> jax.Array:
+def switch(key, current, z, *, tau, others: bool = False) -> jax.Array:
     """Choose the target policy to follow next from one surprise score per policy (Equation 2).
 
         if Z⁽ⁱ⁾ ≥ τ:                      keep i = current
         else j = argmax_{j ≠ i} Z⁽ʲ⁾
              if Z⁽ʲ⁾ < τ: j ~ uniform over all P policies (i included)
+                          (others=True: uniform over the P − 1 policies j ≠ i)
 
     Ties in the argmax go to the lowest index. The uniform draw is exactly
-    `jax.random.randint(key, (), 0, P)`, made whether or not it is used, so a reference fed the
-    same draw gives the same answer.
+    `jax.random.randint(key, (), 0, P)` (others=True: `randint(key, (), 0, P − 1)`, shifted up
+    by one from i on), made whether or not it is used, so a reference fed the same draw gives
+    the same answer.
 
     Args:
       key: a `jax.random` key, used by the uniform branch only.
       current: index i of the target policy followed so far, int [] in [0, P).
       z: surprise Zₜ, one score per target policy, float [P]. P = 1 is allowed (the answer is 0).
       tau: threshold τ, finite float []; the paper uses 0.2.
+      others: draw the random pick from the policies other than i (static bool); with P = 1
+        there are none and i is kept.
 
     Returns:
       Index of the target policy to follow for the next k steps, int32 [].
@@ -181,8 +185,9 @@ def switch(key, current, z, *, tau) -> jax.Array:
       NaN entries of z are read as -inf: a diverged learner never holds the behaviour and never
       attracts it, and if every score is NaN the uniform branch decides. The paper does not say
       how to break ties or whether "pick j randomly" may pick i again; curio picks the lowest
-      index and draws over all P policies. `current` and `tau` are range-checked only when
-      concrete; a traced `current` outside [0, P) is clamped by the indexing.
+      index, and draws over all P policies by default or over the others with `others=True`.
+      `current` and `tau` are range-checked only when concrete; a traced `current` outside
+      [0, P) is clamped by the indexing.
 
     References:
       White, Modayil & Sutton, "Surprise and Curiosity for Big Data Robotics", 2014, Equation 2.
@@ -195,10 +200,17 @@ def switch(key, current, z, *, tau) -> jax.Array:
     z = _as_float(z)
     z = jnp.where(jnp.isnan(z), -jnp.inf, z)
     current = jnp.asarray(current, jnp.int32)
+    pick_from_others = bool(others)
     others = jnp.where(jnp.arange(num_policies) == current, -jnp.inf, z)
     best = jnp.argmax(others).astype(jnp.int32)
     # Default dtype, as documented, so the draw is the same with or without jax_enable_x64.
-    uniform = jax.random.randint(key, (), 0, num_policies).astype(jnp.int32)
+    if pick_from_others and num_policies > 1:
+        draw = jax.random.randint(key, (), 0, num_policies - 1).astype(jnp.int32)
+        uniform = draw + (draw >= current).astype(jnp.int32)
+    elif pick_from_others:
+        uniform = current
+    else:
+        uniform = jax.random.randint(key, (), 0, num_policies).astype(jnp.int32)
     # others[best] is -inf when P = 1 or every other score is NaN: the uniform branch decides.
     chosen = jnp.where(others[best] >= tau, best, uniform)
     return jnp.where(z[current] >= tau, current, chosen)
@@ -261,7 +273,7 @@ def curious_init(policy=0) -> CuriousState:
 
 
 def curious_step(
-    key, state: CuriousState, z, pi, *, tau, k, epsilon=0.0
+    key, state: CuriousState, z, pi, *, tau, k, epsilon=0.0, others: bool = False
 ) -> tuple[CuriousState, BehaviorOutput]:
     """One step of the curious behaviour: Equation 2 every k steps, the chosen target in between.
 
@@ -281,6 +293,7 @@ def curious_step(
       tau: threshold τ, finite float []; the paper uses 0.2.
       k: steps between decisions, int [] ≥ 1; the paper uses 120 (about 4 s at 30 ms).
       epsilon: ε in [0, 1] of the ε-soft mixture, float []; 0 follows the target exactly.
+      others: `switch`'s random pick over the other policies only (static bool).
 
     Returns:
       (new state, BehaviorOutput(action, mu, probs, policy)) with `policy` the target followed.
@@ -310,7 +323,9 @@ def curious_step(
     check_scalar("state.steps", state.steps)
     key_switch, key_action = jax.random.split(key)
     decide = state.steps >= k
-    policy = jnp.where(decide, switch(key_switch, state.policy, z, tau=tau), state.policy)
+    policy = jnp.where(
+        decide, switch(key_switch, state.policy, z, tau=tau, others=others), state.policy
+    )
     policy = policy.astype(jnp.int32)
     steps = (jnp.where(decide, 0, state.steps) + 1).astype(jnp.int32)
     probs = epsilon_soft(jnp.asarray(pi, jnp.float32)[policy], epsilon)

@@ -125,6 +125,26 @@ def test_switch_nan_never_holds_nor_attracts():
     assert int(behavior.switch(key, 1, z, tau=0.2)) == uniform_draw(key, 3)
 
 
+def test_switch_over_the_others_never_picks_the_current_one():
+    num_policies, n = 4, 4000
+    keys = jax.random.split(jax.random.key(2), n)
+    z = jnp.array([0.0, 0.1, -1.0, 0.15])
+    pick = jax.jit(jax.vmap(lambda key: behavior.switch(key, 1, z, tau=0.2, others=True)))
+    counts = np.bincount(np.asarray(pick(keys)), minlength=num_policies)
+    assert counts[1] == 0
+    p = 1 / (num_policies - 1)
+    others = counts[[0, 2, 3]]
+    assert np.all(np.abs(others - n * p) <= SD * np.sqrt(n * p * (1 - p))), counts
+    # by hand: the draw d over the three others maps 0 → 0, 1 → 2, 2 → 3 around current = 1
+    key = jax.random.key(7)
+    d = int(jax.random.randint(key, (), 0, num_policies - 1))
+    assert int(behavior.switch(key, 1, z, tau=0.2, others=True)) == (d if d < 1 else d + 1)
+    # a surprised current still holds, a surprised other still attracts, one policy stays
+    assert int(behavior.switch(key, 1, jnp.array([0.0, 0.3, 0.0, 0.0]), tau=0.2, others=True)) == 1
+    assert int(behavior.switch(key, 1, jnp.array([0.0, 0.1, 0.5, 0.0]), tau=0.2, others=True)) == 2
+    assert int(behavior.switch(key, 0, jnp.array([0.0]), tau=0.2, others=True)) == 0
+
+
 def test_switch_uniform_branch_covers_all_policies_including_current():
     num_policies, n = 4, 4000
     keys = jax.random.split(jax.random.key(1), n)
