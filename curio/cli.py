@@ -39,12 +39,8 @@ def _surprise(args: argparse.Namespace) -> int:
     except ValueError as err:
         print(f"curio surprise: {err}", file=sys.stderr)
         return 2
-    for key in surprise_metrics.REQUIRED_METRICS:
-        m = metrics[key]
-        print(f"  {key:<42} {m['mean']:10.3f} ± {m['std']:.3f}")
-    print(
-        f"Figures: {args.out}/figure2.png {args.out}/figure3.png  Metrics: {args.out}/metrics.json"
-    )
+    for line in surprise_metrics.report(metrics, args.out):
+        print(line)
     return 0
 
 

@@ -38,6 +38,11 @@ class AgentConfig:
         paper does not say how ρ = 0 steps enter Eq. 1).
       unsigned_surprise: use |Z| (the OI reports the current negative, so a heavier draw is a
         negative error; the paper's Figure 2 shows surprise as a positive spike).
+      draw_cumulant: the rotation GVF's cumulant is the draw, −current (positive mA), rather
+        than the OI's signed current; it matters only to signed Z, where a heavier draw is
+        then a positive error (the paper names the cumulant "battery_current", sign unsaid).
+      pick_others: Equation 2's "pick j randomly" over the other policies only (j ≠ i), rather
+        than over all of them (the paper does not say which).
       tau, k: the switching threshold and decision interval of the curious behaviour.
       current_scale: battery current, mA, that maps to 1 when normalised (curio's choice).
       current_trace_decay: decay of the trace of the normalised current (curio's choice).
@@ -63,6 +68,8 @@ class AgentConfig:
     progress_decay: float = 0.001
     on_policy_surprise: bool = True
     unsigned_surprise: bool = True
+    draw_cumulant: bool = False
+    pick_others: bool = False
     tau: float = 0.2
     k: int = 120
     current_scale: float = 1500.0
@@ -158,6 +165,8 @@ class AgentInfo(NamedTuple):
 
     Attributes:
       delta, z, rupee: per GVF, [2].
+      prediction: each GVF's prediction of this observation after the update, [2] (the
+        rotation GVF's in the cumulant's sign: mA of draw with `draw_cumulant`).
       policy: the target policy the curious behaviour follows (0 rotate, 1 forward), −1 under
         the non-reactive behaviour, int32 [].
       action: the action taken, int32 []; mu: its μ, [].
@@ -169,6 +178,7 @@ class AgentInfo(NamedTuple):
     delta: jax.Array
     z: jax.Array
     rupee: jax.Array
+    prediction: jax.Array
     policy: jax.Array
     action: jax.Array
     mu: jax.Array
@@ -239,6 +249,11 @@ class SurpriseAgent:
         self.pi = jnp.stack(
             [behavior.one_hot(behavior.ROTATE_CCW), behavior.one_hot(behavior.FORWARD)]
         )
+        # the draw cumulant, exactly: GTD(λ) is linear in the cumulant and starts from w = h = 0,
+        # so learning on −current gives −w, −h and −δ at every step, and Z changes sign with δ
+        # (its variance does not). The horde learns on the OI's current; the agent flips the
+        # rotation GVF's δ, prediction and Z.
+        self.sign = jnp.array([-1.0 if c.draw_cumulant else 1.0, 1.0], jnp.float32)
         d, t = c.drive_speed, c.turn_speed
         # Drive Direct [left, right] of forward, reverse, stop, rotate cw, rotate ccw
         self.wheels = jnp.array([[d, d], [-d, -d], [0.0, 0.0], [t, -t], [-t, t]], jnp.float32)
@@ -316,8 +331,18 @@ class SurpriseAgent:
             mu=state.mu,
         )
         k_curious, k_plain = jax.random.split(key)
+        z = hinfo.z * self.sign
+        # one GVF a target policy, in the same order: its Z is the policy's, -inf if diverged
+        policy_z = jnp.where(jnp.isneginf(hinfo.policy_z), -jnp.inf, z)
         cs, cout = behavior.curious_step(
-            k_curious, state.curious, hinfo.policy_z, self.pi, tau=c.tau, k=c.k, epsilon=c.epsilon
+            k_curious,
+            state.curious,
+            policy_z,
+            self.pi,
+            tau=c.tau,
+            k=c.k,
+            epsilon=c.epsilon,
+            others=c.pick_others,
         )
         bump = jnp.asarray(obs["bump"]).astype(bool)
         if c.timed_nonreactive:
@@ -356,9 +381,10 @@ class SurpriseAgent:
             curious_mode=mode,
         )
         info = AgentInfo(
-            delta=hinfo.delta,
-            z=hinfo.z,
+            delta=hinfo.delta * self.sign,
+            z=z,
             rupee=hinfo.rupee,
+            prediction=hinfo.prediction * self.sign,
             policy=jnp.where(mode, cout.policy, -1).astype(jnp.int32),
             action=out.action,
             mu=out.mu,

@@ -5,6 +5,12 @@ with the curious behaviour still on. A control run goes alongside with the same 
 up to the payload, then the non-reactive behaviour again. The whole run is a pure function of
 a key: step t draws its randomness from `fold_in(key, t)`, so it can be cut into chunks, each
 one `lax.scan`, checkpointed between chunks and resumed with the same result.
+
+The truth of the rotation question: every `truth_every` steps from `truth_lead` steps before
+the payload, the world state is copied and the rotate policy rolled out from it with the
+world's own step (`truth_rollouts` roll-outs of `truth_horizon` steps, vmapped, each with its
+own sensor noise), giving a Monte-Carlo estimate of the true discounted current that the
+rotation GVF predicts there.
 """
 
 from __future__ import annotations
@@ -24,8 +30,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from curio.agents.surprise import RANGES, AgentConfig, SurpriseAgent
+from curio.agents.surprise import RANGES, ROTATION, AgentConfig, SurpriseAgent
 from curio.config import check_table
+from curio.core.behavior import ROTATE_CCW
 from curio.experiments import surprise_metrics as sm
 
 __all__ = ["RunConfig", "SurpriseConfig", "load_config", "run"]
@@ -42,7 +49,12 @@ class RunConfig:
       payload_kg: the payload (5 lb = 2.3 kg).
       dt: the cycle, s (30 ms).
       chunk_steps: steps per `lax.scan` call; a checkpoint is written after each.
-      seed: the experiment's key: worlds, behaviours and the pixel tiler's draw.
+        seed: the experiment's key: worlds, behaviours and the pixel tiler's draw.
+      truth_every: steps between two Monte-Carlo estimates of the rotation question's truth.
+      truth_lead: steps before the payload from which the truth is estimated (the error before
+        the load is the level relearning is measured against).
+      truth_rollouts: roll-outs of the rotate policy a state; their mean is the estimate.
+      truth_horizon: steps a roll-out lasts; γ^H of the value lies beyond it (0.8⁴⁰ ≈ 1e-4).
     """
 
     nonreactive_minutes: float = 10.0
@@ -52,6 +64,10 @@ class RunConfig:
     dt: float = 0.03
     chunk_steps: int = 2000
     seed: int = 0
+    truth_every: int = 100
+    truth_lead: int = 2000
+    truth_rollouts: int = 2
+    truth_horizon: int = 40
 
     def steps(self, minutes: float) -> int:
         return round(minutes * 60 / self.dt)
@@ -70,10 +86,40 @@ class RunConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class WorldConfig:
+    """The pen's sensors (`curio.envs.SensorNoise`; its docstring gives each default's source).
+
+    Attributes:
+      sensor_noise: the webcam's, the current's and the wheels' noise on (else exact camera and
+        wheels and an unrounded current; the current's own 20 mA noise is there either way).
+      pixel_sd, gain_sd, current_resolution, wheel_speed_sd: the `SensorNoise` fields.
+    """
+
+    sensor_noise: bool = False
+    pixel_sd: float = 3.0
+    gain_sd: float = 0.01
+    current_resolution: float = 1.0
+    wheel_speed_sd: float = 0.005
+
+    def noise(self):
+        from curio.envs import SensorNoise
+
+        if not self.sensor_noise:
+            return None
+        return SensorNoise(
+            pixel_sd=self.pixel_sd,
+            gain_sd=self.gain_sd,
+            current_resolution=self.current_resolution,
+            wheel_speed_sd=self.wheel_speed_sd,
+        )
+
+
+@dataclasses.dataclass(frozen=True)
 class SurpriseConfig:
-    """The whole experiment: `[run]` and `[agent]` of the TOML file."""
+    """The whole experiment: `[run]`, `[world]` and `[agent]` of the TOML file."""
 
     run: RunConfig = dataclasses.field(default_factory=RunConfig)
+    world: WorldConfig = dataclasses.field(default_factory=WorldConfig)
     agent: AgentConfig = dataclasses.field(default_factory=AgentConfig)
 
 
@@ -87,6 +133,16 @@ _RANGES: dict[str, dict[str, tuple]] = {
         "dt": (1e-3, 0.085),
         "chunk_steps": (1, None),
         "seed": (0, 2**31 - 1),
+        "truth_every": (1, None),
+        "truth_lead": (0, None),
+        "truth_rollouts": (1, 64),
+        "truth_horizon": (1, 1000),
+    },
+    "world": {
+        "pixel_sd": (0.0, 64.0),
+        "gain_sd": (0.0, 0.5),
+        "current_resolution": (0.0, 100.0),
+        "wheel_speed_sd": (0.0, 0.1),
     },
     "agent": RANGES,
 }
@@ -104,7 +160,7 @@ def load_config(path: str | pathlib.Path) -> SurpriseConfig:
         data = tomllib.loads(path.read_text())
     except (OSError, tomllib.TOMLDecodeError) as err:
         raise ValueError(f"{path}: cannot read the config: {err}") from err
-    sections = {"run": RunConfig, "agent": AgentConfig}
+    sections = {"run": RunConfig, "world": WorldConfig, "agent": AgentConfig}
     for name in data:
         if name not in sections:
             raise ValueError(f"{path}: unknown section [{name}]; allowed: {sorted(sections)}")
@@ -131,9 +187,12 @@ def _make(config: SurpriseConfig):
     from curio import envs
 
     rc = config.run
-    env = envs.Pen(dt=rc.dt)
+    env = envs.Pen(dt=rc.dt, noise=config.world.noise())
     agent = SurpriseAgent(config.agent)
     curious_start, payload_start = rc.curious_start, rc.payload_start
+    rotate_command = agent.wheels[ROTATE_CCW]
+    gammas = config.agent.rotation_gamma ** jnp.arange(rc.truth_horizon, dtype=jnp.float32)
+    cumulant_sign = -1.0 if config.agent.draw_cumulant else 1.0
 
     def init(key):
         state = env.reset(jax.random.fold_in(key, 0))
@@ -148,10 +207,11 @@ def _make(config: SurpriseConfig):
         k_step = jax.random.fold_in(jax.random.fold_in(key, 1), t)
         # step t's record: the transition that ends in this observation, and the action taken
         bump = jnp.any(state.obs["bump"])
+        world = state.pipeline_state  # the state this step's observation was read from
         astate, command, info = agent.step(astate, state.obs, k_step)
         state = env.step(state, command)
-        out = (info.z, info.rupee, info.policy, info.action, kg, bump)
-        return (state, astate), out
+        out = (info.z, info.rupee, info.policy, info.action, kg, bump, info.prediction[ROTATION])
+        return (state, astate), (out, world)
 
     def chunk(carry, start, length, key, control):
         def body(c, t):
@@ -159,13 +219,35 @@ def _make(config: SurpriseConfig):
 
         return jax.lax.scan(body, carry, start + jnp.arange(length))
 
+    def truth(like, world):
+        """The rotate policy's discounted cumulant from `world`, Monte Carlo (see the module)."""
+
+        def rollout(m):
+            start = like.replace(
+                pipeline_state=world.replace(key=jax.random.fold_in(world.key, m + 1))
+            )
+
+            def body(s, _):
+                s = env.step(s, rotate_command)
+                return s, s.obs["current"]
+
+            current = jax.lax.scan(body, start, None, length=rc.truth_horizon)[1]
+            return cumulant_sign * jnp.sum(gammas * current)
+
+        return jnp.mean(jax.vmap(rollout)(jnp.arange(rc.truth_rollouts)))
+
+    def truth_many(worlds):
+        like = env.reset(jax.random.PRNGKey(0))  # a State to put each copied world into
+        return jax.vmap(lambda w: truth(like, w))(worlds)
+
     # axes: seeds × (curious run, control run)
     init_all = jax.jit(jax.vmap(jax.vmap(init)))
     chunk_all = jax.jit(
         jax.vmap(jax.vmap(chunk, in_axes=(0, None, None, 0, 0)), in_axes=(0, None, None, 0, 0)),
         static_argnums=2,
     )
-    return env, agent, init_all, chunk_all
+    truth_all = jax.jit(jax.vmap(jax.vmap(truth_many)))
+    return env, agent, init_all, chunk_all, truth_all
 
 
 def _progress(done: int, total: int, started: float) -> None:
@@ -241,7 +323,7 @@ def run(
         saved.write_text(json.dumps(resolved, indent=2))
         (out / "config.toml").write_text(config_text or _to_toml(config))
 
-    _, _, init_all, chunk_all = _make(config)
+    _, _, init_all, chunk_all, truth_all = _make(config)
     base = jax.random.PRNGKey(rc.seed)
     keys = jax.vmap(lambda s: jax.random.fold_in(base, s))(jnp.arange(2, seeds + 2))
     keys = jnp.stack([keys, keys], axis=1)  # the control run shares its seed's key
@@ -260,7 +342,8 @@ def run(
             if stop_after_chunks is not None and index >= stop_after_chunks:
                 return None
             start, end = chunks[index]
-            carry, series = chunk_all(carry, start, end - start, keys, control)
+            carry, (series, worlds) = chunk_all(carry, start, end - start, keys, control)
+            series = (*series, _truth(truth_all, worlds, start, end, rc))
             arrays = {name: np.asarray(v) for name, v in zip(sm.RUN_KEYS, series, strict=True)}
             tmp = out / "chunks" / f".chunk_{index:05d}.npz"
             np.savez(tmp, **arrays)
@@ -287,7 +370,22 @@ def run(
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
     sm.plot_figure2(ts, schedule, out / "figure2.png")
     sm.plot_figure3(ts, schedule, out / "figure3.png")
+    sm.plot_relearning(ts, schedule, out / "relearning.png")
     return metrics
+
+
+def _truth(truth_all, worlds, start: int, end: int, rc: RunConfig) -> np.ndarray:
+    """The rotation question's Monte-Carlo truth at this chunk's sample steps, NaN elsewhere,
+    [seeds, 2, end − start]."""
+    first = rc.payload_start - rc.truth_lead
+    steps = np.arange(start, end)
+    sampled = np.flatnonzero((steps >= first) & ((steps - first) % rc.truth_every == 0))
+    shape = (*jax.tree.leaves(worlds)[0].shape[:2], end - start)
+    out = np.full(shape, np.nan, np.float32)
+    if sampled.size:
+        picked = jax.tree.map(lambda a: a[:, :, sampled], worlds)
+        out[:, :, sampled] = np.asarray(truth_all(picked))
+    return out
 
 
 def _pack(carry) -> dict[str, jax.Array]:
@@ -309,7 +407,7 @@ def _unpack(packed: dict[str, jax.Array], like):
 
 def _to_toml(config: SurpriseConfig) -> str:
     lines = []
-    for section in ("run", "agent"):
+    for section in ("run", "world", "agent"):
         lines.append(f"[{section}]")
         for key, value in dataclasses.asdict(getattr(config, section)).items():
             text = ("true" if value else "false") if isinstance(value, bool) else repr(value)

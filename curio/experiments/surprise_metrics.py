@@ -5,9 +5,10 @@ target policy the curious behaviour follows, the action taken, the payload and t
 for a curious run and for a control run that goes back to the non-reactive behaviour after the
 payload. This module turns such a time series into the paper's numbers and figures:
 
-- `relearn_step`: when the rotation GVF has relearned after the payload,
-- `compute_metrics`: per-seed and across-seed summaries, JSON-ready,
-- `plot_figure2`, `plot_figure3`: the paper's Figures 2 and 3 as PNGs.
+- `relearn_step`: when the rotation GVF's surprise has gone quiet after the payload,
+- `truth_relearn_step`: when its prediction is back near the Monte-Carlo truth,
+- `compute_metrics`: per-seed values, their mean and sd over seeds, and the paper's claims,
+- `plot_figure2`, `plot_figure3`, `plot_relearning`: Figures 2 and 3 and the relearning curve.
 
 Time series (a mapping of NumPy arrays; extra keys are ignored):
 
@@ -17,8 +18,10 @@ Time series (a mapping of NumPy arrays; extra keys are ignored):
     action  int   [S, T]     0 forward, 1 reverse, 2 stop, 3 rotate cw, 4 rotate ccw
     payload float [S, T]     load in the cargo bay, kg
     bump    bool  [S, T]     bump sensor
+    prediction float [S, T]  the rotation GVF's prediction v̂ₜ of this step's state
+    truth   float [S, T]     Monte-Carlo truth vₜ of the rotation question, NaN where not estimated
 
-and the same six keys with the suffix `_control` for the control run. T must equal
+and the same eight keys with the suffix `_control` for the control run. T must equal
 `Schedule.total`.
 
 Segments of the curious run (r is the relearn step of that seed):
@@ -47,6 +50,7 @@ import numpy as np
 
 __all__ = [
     "ACTION_ROTATE_CCW",
+    "CLAIMS",
     "GVF_FORWARD",
     "GVF_ROTATION",
     "POLICY_FORWARD",
@@ -59,7 +63,10 @@ __all__ = [
     "compute_metrics",
     "plot_figure2",
     "plot_figure3",
+    "plot_relearning",
     "relearn_step",
+    "report",
+    "truth_relearn_step",
     "validate_timeseries",
 ]
 
@@ -68,7 +75,7 @@ POLICY_NONREACTIVE, POLICY_ROTATE, POLICY_FORWARD = -1, 0, 1
 ACTION_ROTATE_CCW = 4
 NUM_ACTIONS = 5
 
-RUN_KEYS = ("z", "rupee", "policy", "action", "payload", "bump")  # one run's series
+RUN_KEYS = ("z", "rupee", "policy", "action", "payload", "bump", "prediction", "truth")
 TIMESERIES_KEYS = RUN_KEYS + tuple(f"{key}_control" for key in RUN_KEYS)
 # the metrics the experiment reports (compute_metrics returns these and a few more)
 REQUIRED_METRICS = (
@@ -296,45 +303,194 @@ def _peak(z_row) -> float:
     return float(np.max(finite_or_inf)) if finite_or_inf.size else math.nan
 
 
+def _ratio(a: float, b: float) -> float:
+    return a / b if b > 0 and math.isfinite(a) and math.isfinite(b) else math.nan
+
+
+def longest_run(mask_row) -> int:
+    """The length of the longest stretch of consecutive True values in a boolean row."""
+    mask = np.asarray(mask_row, bool)
+    if not mask.any():
+        return 0
+    edges = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
+    starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    return int(np.max(stops - starts))
+
+
+# phase 1's first steps, in which the GVFs learn from w = 0 (30 s), for the post-hoc peak
+WARMUP = 1000
+
+# The truth-based relearning time, fixed before any result was looked at (issue 15, item 3):
+# the prediction's relative error |v̂ − v| / |v| at the sampled steps, averaged over
+# TRUTH_WINDOW consecutive samples, back within TRUTH_FACTOR times its level before the payload.
+TRUTH_FACTOR = 1.5
+TRUTH_WINDOW = 5
+
+
+def relative_error(prediction, truth) -> np.ndarray:
+    """|v̂ − v| / |v| where the truth was estimated (NaN elsewhere), [..., T]."""
+    prediction, truth = np.asarray(prediction, np.float64), np.asarray(truth, np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.abs(prediction - truth) / np.abs(truth)
+
+
+def truth_relearn_step(prediction, truth, schedule: Schedule, where=None) -> tuple[int, float]:
+    """When the rotation GVF's prediction is back near the truth after the payload.
+
+    With eₛ the relative error at the sampled steps tₛ (where `truth` is not NaN),
+    e_pre the mean of the eₛ with tₛ < payload_start, and ē the mean over TRUTH_WINDOW samples:
+
+        r = min{tₛ ≥ payload_start : mean(eₛ … eₛ₊W₋₁) ≤ TRUTH_FACTOR · e_pre}
+
+    or `total` (censored) when no window qualifies.
+
+    Args:
+      prediction: v̂ₜ of one run, [T].
+      truth: vₜ, NaN where not estimated, [T].
+      schedule: the run's `Schedule`.
+      where: only the samples where this bool [T] is True count (default: all).
+
+    Returns:
+      (r, e_pre); e_pre is NaN and r = total when no sample lies before the payload.
+    """
+    error = relative_error(prediction, truth)
+    if where is not None:
+        error = np.where(np.asarray(where, bool), error, np.nan)
+    t = np.flatnonzero(~np.isnan(error))
+    p = schedule.payload_start
+    before, after = t[t < p], t[t >= p]
+    if before.size == 0:
+        return schedule.total, math.nan
+    level = float(np.mean(error[before]))
+    e = error[after]
+    for i in range(0, max(0, e.size - TRUTH_WINDOW + 1)):
+        if np.mean(e[i : i + TRUTH_WINDOW]) <= TRUTH_FACTOR * level:
+            return int(after[i]), level
+    return schedule.total, level
+
+
 def _summary(per_seed) -> dict:
-    """{"mean", "std", "per_seed"} with NaN-aware mean and std (ddof 0), plain Python floats."""
+    """{"mean", "sd_over_seeds", "ddof", "n", "per_seed"}: NaN-aware, over the seeds whose value
+    is not NaN; the sd is the sample sd (ddof = 1), NaN for fewer than two seeds."""
     values = np.asarray(per_seed, dtype=np.float64)
     present = values[~np.isnan(values)]
     mean = float(np.mean(present)) if present.size else math.nan
-    std = float(np.std(present)) if present.size else math.nan
-    return {"mean": mean, "std": std, "per_seed": [float(v) for v in values]}
+    sd = float(np.std(present, ddof=1)) if present.size > 1 else math.nan
+    return {
+        "mean": mean,
+        "sd_over_seeds": sd,
+        "ddof": 1,
+        "n": int(present.size),
+        "per_seed": [float(v) for v in values],
+    }
+
+
+# The paper's claims, each tested on every seed; fixed before any result was looked at (issue
+# 15, item 2 and 3). name -> (metric, test, threshold, what the paper says).
+CLAIMS: dict[str, tuple[str, str, float, str]] = {
+    "forward_calm_after_payload": (
+        "forward_quiet_share_after_payload",
+        ">=",
+        0.95,
+        "the forward GVF's Z stays below τ on ≥ 95 % of phase 3's steps",
+    ),
+    "forward_peak_unchanged": (
+        "forward_peak_ratio",
+        "<=",
+        1.2,
+        "the forward GVF's peak Z after the load is ≤ 1.2 × its peak in phase 2",
+    ),
+    "load_spike_above_phase1_spike": (
+        "rotation_peak_over_phase1_peak",
+        ">",
+        1.0,
+        "the rotation GVF's peak Z after the load exceeds its peak in phase 1",
+    ),
+    "load_spike_above_forward": (
+        "rotation_peak_over_forward_peak",
+        ">=",
+        3.0,
+        "the rotation GVF's peak Z after the load is ≥ 3 × the forward GVF's",
+    ),
+    "extended_rotation": (
+        "ccw_stretch_ratio",
+        ">",
+        1.0,
+        "the longest ccw stretch after the load is longer than any under curious control before",
+    ),
+    "faster_by_surprise": (
+        "relearn_speedup_by_z",
+        ">",
+        1.0,
+        "Z goes quiet sooner in the curious run than in the control run",
+    ),
+    "faster_by_truth": (
+        "relearn_speedup_by_truth",
+        ">",
+        1.0,
+        "the prediction is back near the truth sooner in the curious run than in the control",
+    ),
+    # defined after the two above were measured (see docs/surprise.md): phase 1's largest spike
+    # is the first rotations' learning from w = 0, and the error at states the behaviour only
+    # drives through is not the rotation question's accuracy under its own policy
+    "load_spike_above_phase1_spike_after_warmup": (
+        "rotation_peak_over_phase1_peak_after_warmup",
+        ">",
+        1.0,
+        "(post hoc) as above, phase 1 without its first 1,000 steps (learning from w = 0)",
+    ),
+    "faster_by_truth_on_rotation_states": (
+        "relearn_speedup_by_truth_on_rotation_states",
+        ">",
+        1.0,
+        "(post hoc) as above, at the sampled states reached by a ccw rotation only",
+    ),
+}
+# a claim is reproduced when it holds on at least this share of the seeds (9 of 10)
+REPRODUCED_SHARE = 0.9
+
+_TESTS = {">=": np.greater_equal, "<=": np.less_equal, ">": np.greater}
 
 
 def compute_metrics(ts: Mapping, schedule: Schedule) -> dict[str, dict]:
-    """Per-seed and across-seed metrics of the payload experiment.
+    """Per-seed and across-seed metrics of the payload experiment, and the paper's claims.
 
-    With r the `relearn_step` of a seed's rotation Z (curious run) and the segments
-    before payload [curious_start, payload_start), surprised [payload_start, r) and after
-    relearning [r, total):
+    With r the `relearn_step` of a seed's rotation Z (curious run), the segments before
+    payload [curious_start, payload_start), surprised [payload_start, r) and after relearning
+    [r, total), phase 1 = [0, curious_start), phase 2 = [curious_start, payload_start) and
+    phase 3 = [payload_start, total):
 
-        rotation_z_peak_after_payload        max_{t ≥ payload_start} Zₜ⁽ʳᵒᵗᵃᵗⁱᵒⁿ⁾  (curious run)
-        forward_z_peak_after_payload         max_{t ≥ payload_start} Zₜ⁽ᶠᵒʳʷᵃʳᵈ⁾   (curious run)
-        rotation_policy_fraction_<segment>   share of the segment's steps with policy = 0 (rotate)
-        rotation_action_fraction_<segment>   share of the segment's steps with action = 4 (ccw)
-        steps_to_relearn                     r − payload_start                (curious run)
-        steps_to_relearn_nonreactive         the same on z_control            (control run)
-        seconds_to_relearn                   (r − payload_start) · dt         (curious run)
-        censored                             1.0 if r = total (still surprised at the end), else 0.0
-        censored_nonreactive                 the same for the control run
+        rotation_z_peak_phase1 / _phase2 / _after_payload     max Z of the rotation GVF
+        rotation_z_peak_phase1_after_warmup   the same over [WARMUP, curious_start)
+        forward_z_peak_phase2 / _after_payload                max Z of the forward GVF
+        forward_quiet_share_after_payload     share of phase 3 with forward Z < τ
+        forward_peak_ratio                    forward peak after payload / in phase 2
+        rotation_peak_over_phase1_peak        rotation peak after payload / in phase 1
+        rotation_peak_over_forward_peak       rotation peak after payload / forward's
+        ccw_stretch_after_payload             longest run of rotate-ccw actions in phase 3
+        ccw_stretch_before_payload            the same in phase 2 (curious control)
+        ccw_stretch_ratio                     their ratio
+        rotation_policy_fraction_<segment>    share of the segment's steps following rotate
+        steps_to_relearn (_nonreactive)       r − payload_start (control run: on its Z)
+        seconds_to_relearn                    (r − payload_start) · dt
+        censored (_nonreactive)               1.0 if still surprised at the end
+        relearn_speedup_by_z                  steps_to_relearn_nonreactive / steps_to_relearn
+        truth_error_before_payload            mean |v̂ − v| / |v| before the payload
+        steps_to_truth (_nonreactive)         `truth_relearn_step` − payload_start
+        truth_censored (_nonreactive)         1.0 if never back near the truth
+        relearn_speedup_by_truth              steps_to_truth_nonreactive / steps_to_truth
+        steps_to_truth_on_rotation_states (_nonreactive), relearn_speedup_by_truth_on_rotation_
+          states                              the same counting only samples after a ccw step
+        rotation_peak_over_phase1_peak_after_warmup   the peak ratio against the warm-up-free peak
 
-    The peaks skip NaN Z. A share over an empty segment (never surprised: no "surprised"
-    steps; censored: no "after relearning" steps) is NaN. For a censored seed the steps to
-    relearn, total − payload_start, are a lower bound.
-
-    Args:
-      ts: time series with the keys of `TIMESERIES_KEYS`, S seeds × T steps (see the module
-        docstring); T = schedule.total.
-      schedule: the run's `Schedule`.
+    A ratio with a zero or NaN denominator is NaN; a speed-up of a run that never relearns is a
+    lower bound. A claim of `CLAIMS` holds on a seed when its metric passes its test there (NaN
+    fails), and is reproduced when it holds on ≥ 90 % of the seeds (9 of 10).
 
     Returns:
-      A dict from metric name to {"mean": float, "std": float, "per_seed": [S floats]}: mean and
-      population std (ddof 0) over the seeds whose value is not NaN, NaN when all are NaN. Plain
-      Python floats, so `json.dumps` takes it as is.
+      {"metrics": {name: `_summary`}, "claims": {name: {"metric", "test", "threshold",
+      "paper", "holds_per_seed", "holds_on", "seeds", "reproduced"}}}, plain Python values
+      (`json.dumps` takes it as is). Spreads are sample sds over seeds (ddof = 1).
 
     Raises:
       ValueError: a key is missing or an array has the wrong shape (see `validate_timeseries`).
@@ -342,28 +498,166 @@ def compute_metrics(ts: Mapping, schedule: Schedule) -> dict[str, dict]:
     arrays = validate_timeseries(ts, schedule)
     z, z_control = arrays["z"], arrays["z_control"]
     rotate_policy = arrays["policy"] == POLICY_ROTATE
-    rotate_action = arrays["action"] == ACTION_ROTATE_CCW
-    p = schedule.payload_start
+    ccw = arrays["action"] == ACTION_ROTATE_CCW
+    cs, p, total = schedule.curious_start, schedule.payload_start, schedule.total
     r = _relearn_steps(z[:, :, GVF_ROTATION], schedule)
     r_control = _relearn_steps(z_control[:, :, GVF_ROTATION], schedule)
     n_seeds = z.shape[0]
+    seeds = range(n_seeds)
+    rot, fwd = z[:, :, GVF_ROTATION], z[:, :, GVF_FORWARD]
 
-    per_seed: dict[str, list[float]] = {
-        "rotation_z_peak_after_payload": [_peak(z[s, p:, GVF_ROTATION]) for s in range(n_seeds)],
-        "forward_z_peak_after_payload": [_peak(z[s, p:, GVF_FORWARD]) for s in range(n_seeds)],
+    per: dict[str, list[float]] = {
+        "rotation_z_peak_phase1": [_peak(rot[s, :cs]) for s in seeds],
+        "rotation_z_peak_phase1_after_warmup": [
+            _peak(rot[s, min(WARMUP, cs - 1) : cs]) for s in seeds
+        ],
+        "rotation_z_peak_phase2": [_peak(rot[s, cs:p]) for s in seeds],
+        "rotation_z_peak_after_payload": [_peak(rot[s, p:]) for s in seeds],
+        "forward_z_peak_phase2": [_peak(fwd[s, cs:p]) for s in seeds],
+        "forward_z_peak_after_payload": [_peak(fwd[s, p:]) for s in seeds],
+        "forward_quiet_share_after_payload": [
+            float(np.mean(fwd[s, p:] < schedule.tau)) for s in seeds
+        ],
+        "ccw_stretch_after_payload": [float(longest_run(ccw[s, p:])) for s in seeds],
+        "ccw_stretch_before_payload": [float(longest_run(ccw[s, cs:p])) for s in seeds],
     }
-    bounds = [_segment_bounds(schedule, int(r[s])) for s in range(n_seeds)]
-    for name, mask in (("policy", rotate_policy), ("action", rotate_action)):
-        for segment in _SEGMENTS:
-            per_seed[f"rotation_{name}_fraction_{segment}"] = [
-                _share(mask[s], *bounds[s][segment]) for s in range(n_seeds)
-            ]
-    per_seed["steps_to_relearn"] = list(r - p)
-    per_seed["steps_to_relearn_nonreactive"] = list(r_control - p)
-    per_seed["seconds_to_relearn"] = list((r - p) * schedule.dt)
-    per_seed["censored"] = list((r == schedule.total).astype(float))
-    per_seed["censored_nonreactive"] = list((r_control == schedule.total).astype(float))
-    return {name: _summary(values) for name, values in per_seed.items()}
+    per["forward_peak_ratio"] = [
+        _ratio(a, b)
+        for a, b in zip(
+            per["forward_z_peak_after_payload"], per["forward_z_peak_phase2"], strict=True
+        )
+    ]
+    per["rotation_peak_over_phase1_peak"] = [
+        _ratio(a, b)
+        for a, b in zip(
+            per["rotation_z_peak_after_payload"], per["rotation_z_peak_phase1"], strict=True
+        )
+    ]
+    per["rotation_peak_over_phase1_peak_after_warmup"] = [
+        _ratio(a, b)
+        for a, b in zip(
+            per["rotation_z_peak_after_payload"],
+            per["rotation_z_peak_phase1_after_warmup"],
+            strict=True,
+        )
+    ]
+    per["rotation_peak_over_forward_peak"] = [
+        _ratio(a, b)
+        for a, b in zip(
+            per["rotation_z_peak_after_payload"], per["forward_z_peak_after_payload"], strict=True
+        )
+    ]
+    per["ccw_stretch_ratio"] = [
+        _ratio(a, max(b, 1.0))
+        for a, b in zip(
+            per["ccw_stretch_after_payload"], per["ccw_stretch_before_payload"], strict=True
+        )
+    ]
+    bounds = [_segment_bounds(schedule, int(r[s])) for s in seeds]
+    for segment in _SEGMENTS:
+        per[f"rotation_policy_fraction_{segment}"] = [
+            _share(rotate_policy[s], *bounds[s][segment]) for s in seeds
+        ]
+    per["steps_to_relearn"] = [float(v) for v in r - p]
+    per["steps_to_relearn_nonreactive"] = [float(v) for v in r_control - p]
+    per["seconds_to_relearn"] = [float(v) for v in (r - p) * schedule.dt]
+    per["censored"] = [float(v) for v in r == total]
+    per["censored_nonreactive"] = [float(v) for v in r_control == total]
+    per["relearn_speedup_by_z"] = [
+        _ratio(b, max(a, 1.0))
+        for a, b in zip(per["steps_to_relearn"], per["steps_to_relearn_nonreactive"], strict=True)
+    ]
+    truth_steps = {}
+    for suffix in ("", "_control"):
+        found = [
+            truth_relearn_step(
+                arrays[f"prediction{suffix}"][s], arrays[f"truth{suffix}"][s], schedule
+            )
+            for s in seeds
+        ]
+        truth_steps[suffix] = [float(step - p) for step, _ in found]
+        if suffix == "":
+            per["truth_error_before_payload"] = [level for _, level in found]
+        name = "nonreactive" if suffix else ""
+        per["steps_to_truth" + (f"_{name}" if name else "")] = truth_steps[suffix]
+        per["truth_censored" + (f"_{name}" if name else "")] = [
+            float(step == total) for step, _ in found
+        ]
+    rotated = {}
+    for suffix in ("", "_control"):
+        after_ccw = np.zeros_like(arrays[f"action{suffix}"], bool)
+        after_ccw[:, 1:] = arrays[f"action{suffix}"][:, :-1] == ACTION_ROTATE_CCW
+        found = [
+            truth_relearn_step(
+                arrays[f"prediction{suffix}"][s],
+                arrays[f"truth{suffix}"][s],
+                schedule,
+                where=after_ccw[s],
+            )
+            for s in seeds
+        ]
+        rotated[suffix] = [float(step - p) for step, _ in found]
+    per["steps_to_truth_on_rotation_states"] = rotated[""]
+    per["steps_to_truth_on_rotation_states_nonreactive"] = rotated["_control"]
+    per["relearn_speedup_by_truth_on_rotation_states"] = [
+        _ratio(b, max(a, 1.0)) for a, b in zip(rotated[""], rotated["_control"], strict=True)
+    ]
+    per["relearn_speedup_by_truth"] = [
+        _ratio(b, max(a, 1.0))
+        for a, b in zip(truth_steps[""], truth_steps["_control"], strict=True)
+    ]
+    metrics = {name: _summary(values) for name, values in per.items()}
+    need = math.ceil(REPRODUCED_SHARE * n_seeds)
+    claims = {}
+    for name, (metric, test, threshold, paper) in CLAIMS.items():
+        values = np.asarray(per[metric], np.float64)
+        with np.errstate(invalid="ignore"):
+            holds = _TESTS[test](values, threshold) & ~np.isnan(values)
+        claims[name] = {
+            "metric": metric,
+            "test": f"{test} {threshold:g}",
+            "paper": paper,
+            "holds_per_seed": [bool(v) for v in holds],
+            "holds_on": int(holds.sum()),
+            "seeds": n_seeds,
+            "reproduced": bool(holds.sum() >= need),
+        }
+    return {"metrics": metrics, "claims": claims}
+
+
+def report(result: dict, out) -> list[str]:
+    """The lines `curio surprise` prints: the claims, the few numbers that show the effect,
+    and where the figures are."""
+    m, lines = result["metrics"], []
+
+    def show(name, unit=""):
+        v = m[name]
+        return f"{v['mean']:.3g} ± {v['sd_over_seeds']:.2g}{unit}"
+
+    lines.append("  (mean ± sd over seeds, ddof 1)")
+    for name in (
+        "rotation_z_peak_phase1",
+        "rotation_z_peak_after_payload",
+        "forward_z_peak_phase2",
+        "forward_z_peak_after_payload",
+        "forward_quiet_share_after_payload",
+        "ccw_stretch_before_payload",
+        "ccw_stretch_after_payload",
+        "steps_to_relearn",
+        "steps_to_relearn_nonreactive",
+        "steps_to_truth",
+        "steps_to_truth_nonreactive",
+    ):
+        lines.append(f"  {name:<36} {show(name)}")
+    lines.append("  The paper's claims (reproduced: holds on ≥ 90 % of the seeds):")
+    for name, c in result["claims"].items():
+        verdict = "reproduced" if c["reproduced"] else "NOT reproduced"
+        lines.append(f"    {name:<32} {c['holds_on']:>2}/{c['seeds']}  {verdict}: {c['paper']}")
+    lines.append(
+        f"Figures: {out}/figure2.png {out}/figure3.png {out}/relearning.png  "
+        f"Metrics: {out}/metrics.json"
+    )
+    return lines
 
 
 # --- Figures ---------------------------------------------------------------------------------
@@ -390,195 +684,307 @@ def _save(fig, path) -> pathlib.Path:
     return path
 
 
-def plot_figure2(ts: Mapping, schedule: Schedule, path, seed: int = 0) -> pathlib.Path:
-    """Figure 2: the surprise Z of the forward (top) and rotation (bottom) GVFs over time.
+def _binned(values, width: int, reduce=np.nanmax):
+    """`values` [..., T] reduced over consecutive bins of `width` steps → ([..., B], bin starts
+    [B]); the last bin may be shorter. Down-sampling keeps a figure quick to draw."""
+    values = np.asarray(values, np.float64)
+    n = values.shape[-1]
+    starts = np.arange(0, n, width)
+    pad = starts.size * width - n
+    padded = np.concatenate([values, np.full((*values.shape[:-1], pad), np.nan)], axis=-1).reshape(
+        (*values.shape[:-1], starts.size, width)
+    )
+    with warnings.catch_warnings():  # an all-NaN bin is NaN: a gap in the line
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return reduce(padded, axis=-1), starts
 
-    Time is t · dt seconds. Each panel shows the chosen seed's Z of the curious run, the
-    across-seed 10–90 % range as a band when S > 1, the threshold τ dashed, and the three
-    phases: 1 non-reactive [0, curious_start), 2 curious [curious_start, payload_start),
-    3 payload [payload_start, total), with vertical lines at the two boundaries. The rotation
-    panel also marks the seed's relearn step (`relearn_step`).
+
+def _first_rotation(action, start: int) -> np.ndarray:
+    """Each seed's first rotate-ccw step at or after `start` (−1 if none), [S]."""
+    ccw = np.asarray(action)[:, start:] == ACTION_ROTATE_CCW
+    first = np.argmax(ccw, axis=1) + start
+    return np.where(ccw.any(axis=1), first, -1)
+
+
+def _aligned(values, onsets, before: int, after: int) -> np.ndarray:
+    """values [S, T] cut to [onset − before, onset + after) for each seed, NaN outside, [S, W]."""
+    n_seeds, total = values.shape
+    out = np.full((n_seeds, before + after), np.nan)
+    for s, onset in enumerate(onsets):
+        if onset < 0:
+            continue
+        lo, hi = onset - before, onset + after
+        a, b = max(lo, 0), min(hi, total)
+        out[s, a - lo : b - lo] = values[s, a:b]
+    return out
+
+
+def _band(ax, x, rows, colour, label):
+    """Median over the rows and the 25–75 % band, where at least one row has a value."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        low, mid, high = np.nanpercentile(rows, [25, 50, 75], axis=0)
+    ax.fill_between(x, low, high, color=colour, alpha=0.25, lw=0)
+    ax.plot(x, mid, color=colour, lw=1.2, label=f"{label}: median, 25–75 % band")
+
+
+def plot_figure2(ts: Mapping, schedule: Schedule, path, seed: int = 0) -> pathlib.Path:
+    """Figure 2: the surprise Z of the forward (top) and rotation (bottom) GVFs.
+
+    Left: one seed's whole run, time in s with the three phases in proportion, each line the
+    largest Z in 1-s bins (so no spike is lost to down-sampling), the curious run in colour and
+    its control run (non-reactive again after the payload) in grey. Right: every seed aligned
+    on its first counter-clockwise rotation after the payload, the median over seeds and the
+    25–75 % band, curious against control. All four panels share one Z scale; τ is dashed.
 
     Args:
-      ts: time series with the keys of `TIMESERIES_KEYS` (see the module docstring), [S, T, …].
+      ts: time series with the keys of `TIMESERIES_KEYS`, [S, T, …].
       schedule: the run's `Schedule`.
       path: where to write the PNG; parent folders are created.
-      seed: which seed's curve to draw, in [0, S).
+      seed: which seed the left panels draw, in [0, S).
 
     Returns:
       The path written, as a `pathlib.Path`.
     """
     arrays = validate_timeseries(ts, schedule)
-    z = arrays["z"]
-    seed = _check_seed(seed, z.shape[0])
-    seconds = np.arange(schedule.total) * schedule.dt
-    r = int(_relearn_steps(z[seed : seed + 1, :, GVF_ROTATION], schedule)[0])
+    z, zc = arrays["z"], arrays["z_control"]
+    n_seeds = z.shape[0]
+    seed = _check_seed(seed, n_seeds)
+    dt, p = schedule.dt, schedule.payload_start
+    width = max(1, round(1.0 / dt))  # 1-s bins
+    before, after = round(20 / dt), round(60 / dt)
+    onsets = _first_rotation(arrays["action"], p)
+    onsets_control = _first_rotation(arrays["action_control"], p)
 
-    fig = _new_figure(figsize=(10, 6), layout="constrained")
-    top, bottom = fig.subplots(2, 1, sharex=True)
-    for ax, gvf, name, colour in (
-        (top, GVF_FORWARD, "Forward GVF", "C0"),
-        (bottom, GVF_ROTATION, "Rotation GVF", "C3"),
+    fig = _new_figure(figsize=(12, 6), layout="constrained")
+    axes = fig.subplots(2, 2, sharey=True, width_ratios=(2.2, 1))
+    finite = np.concatenate([z[np.isfinite(z)], [schedule.tau]])
+    top = max(1.05 * float(np.max(finite)), 2 * schedule.tau)
+    for row, (gvf, name, colour) in enumerate(
+        ((GVF_FORWARD, "forward GVF", "C0"), (GVF_ROTATION, "rotation GVF", "C3"))
     ):
-        if z.shape[0] > 1:
-            with warnings.catch_warnings():  # all-NaN steps give NaN bounds: a gap in the band
-                warnings.simplefilter("ignore", RuntimeWarning)
-                low, high = np.nanpercentile(z[:, :, gvf], [10, 90], axis=0)
-            ax.fill_between(
-                seconds,
-                low,
-                high,
-                color=colour,
-                alpha=0.2,
-                lw=0,
-                label=f"10–90 % over {z.shape[0]} seeds",
-            )
-        ax.plot(seconds, z[seed, :, gvf], color=colour, lw=0.8, label=f"seed {seed}")
-        ax.axhline(schedule.tau, color="k", ls="--", lw=1, label=f"τ = {schedule.tau:g}")
-        for boundary in (schedule.curious_start, schedule.payload_start):
-            ax.axvline(boundary * schedule.dt, color="grey", lw=1)
-        ax.set_ylabel(f"{name}\nsurprise Z")
-    if schedule.payload_start < r < schedule.total:
-        bottom.axvline(r * schedule.dt, color="k", ls=":", lw=1, label=f"seed {seed} relearned")
-    for ax in (top, bottom):
-        ax.legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize="small")
-    for start, label in (
-        (0, "1 non-reactive"),
-        (schedule.curious_start, "2 curious"),
-        (schedule.payload_start, "3 payload"),
-    ):
-        for ax in (top, bottom):
-            ax.text(
-                start * schedule.dt,
+        left, right = axes[row]
+        peaks, starts = _binned(z[seed, :, gvf], width)
+        left.plot(starts * dt, peaks, color=colour, lw=0.8, label=f"curious run, seed {seed}")
+        control, _ = _binned(zc[seed, p:, gvf], width)
+        left.plot(
+            (p + starts[: control.size]) * dt,
+            control,
+            color="grey",
+            lw=0.8,
+            label="control run (non-reactive after the payload)",
+        )
+        for boundary in (schedule.curious_start, p):
+            left.axvline(boundary * dt, color="k", lw=0.8)
+        for start, label in (
+            (0, "1 non-reactive"),
+            (schedule.curious_start, "2 curious"),
+            (p, "3 payload on"),
+        ):
+            left.text(
+                start * dt,
                 1.0,
                 f" {label}",
-                transform=ax.get_xaxis_transform(),
+                transform=left.get_xaxis_transform(),
                 ha="left",
                 va="bottom",
                 fontsize="small",
                 color="dimgrey",
             )
-    bottom.set_xlabel("time (s)")
-    bottom.set_xlim(0, schedule.total * schedule.dt)
+        left.set_xlim(0, schedule.total * dt)
+        left.set_ylabel(f"{name}: surprise Z\n(largest in each 1-s bin)")
+        x = np.arange(-before, after) * dt
+        aligned = _aligned(z[:, :, gvf], onsets, before, after)
+        aligned_c = _aligned(zc[:, :, gvf], onsets_control, before, after)
+        xb = _binned(x[None], 10, np.nanmean)[0][0]
+        _band(right, xb, _binned(aligned_c, 10, np.nanmean)[0], "grey", "control")
+        _band(right, xb, _binned(aligned, 10, np.nanmean)[0], colour, "curious")
+        right.axvline(0, color="k", lw=0.8)
+        right.set_xlim(x[0], x[-1])
+        for ax in (left, right):
+            ax.axhline(schedule.tau, color="k", ls="--", lw=1, label=f"τ = {schedule.tau:g}")
+            ax.legend(loc="upper right", fontsize="x-small")
+    axes[0, 0].set_ylim(min(0.0, float(np.min(finite))), top)
+    axes[1, 0].set_xlabel("time (s)")
+    axes[1, 1].set_xlabel("time from the first ccw rotation after the payload (s)")
+    axes[0, 1].set_title(f"all {n_seeds} seeds aligned", fontsize="medium")
     fig.suptitle("Surprise of the forward and rotation GVFs (Figure 2)")
     return _save(fig, path)
 
 
-def _rotation_histogram(action_row, bounds, schedule: Schedule):
-    """Rotate-ccw counts in consecutive k-step bins from curious_start, split by segment.
-
-    Returns the bin starts [B] and the counts [B, 3] per segment (columns in `_SEGMENTS`
-    order); the last bin is shorter when total − curious_start is not a multiple of k.
-    """
-    rotate = action_row == ACTION_ROTATE_CCW
-    starts = np.arange(schedule.curious_start, schedule.total, schedule.k)
-    step = np.arange(schedule.total)
-    counts = np.zeros((starts.size, len(_SEGMENTS)), np.int64)
-    for j, segment in enumerate(_SEGMENTS):
-        lo, hi = bounds[segment]
-        in_segment = rotate & (step >= lo) & (step < hi)
-        counts[:, j] = np.add.reduceat(in_segment[schedule.curious_start :], starts - starts[0])
-    return starts, counts
-
-
 def plot_figure3(ts: Mapping, schedule: Schedule, path, seed: int = 0) -> pathlib.Path:
-    """Figure 3: the target policy followed under curious control, and a histogram of rotations.
+    """Figure 3: which target policy the curious behaviour follows, and its rotations.
 
-    Over the curious period [curious_start, total), in seconds t · dt:
-
-    - top: the target policy the curious behaviour follows (0 = rotate, 1 = forward) as a step
-      plot, rotate periods shaded, the payload marked by a red bar at payload_start, and the
-      relearn step r (`relearn_step`) dashed;
-    - bottom: the number of steps with action = 4 (rotate ccw) in consecutive bins of k steps
-      from curious_start, each bar split and coloured by segment: before payload
-      [curious_start, payload_start), surprised [payload_start, r), after relearning [r, total).
-      When S > 1 a black step line gives the across-seed mean count per bin.
+    Top: every seed's target policy over the curious period (rotate orange, forward blue; the
+    majority in each 1-s bin), time from the payload in s, each seed's relearn step
+    (`relearn_step`) ticked. Bottom left: the share of steps following the rotate policy before
+    the payload, while surprised and after relearning, mean over seeds with ± 1 sd error bars
+    (ddof 1) and each seed as a dot. Bottom right: rotate-ccw steps in k-step bins from the
+    payload, mean over seeds ± 1 sd, the curious run against the control run.
 
     Args:
-      ts: time series with the keys of `TIMESERIES_KEYS` (see the module docstring), [S, T, …].
+      ts: time series with the keys of `TIMESERIES_KEYS`, [S, T, …].
       schedule: the run's `Schedule`.
       path: where to write the PNG; parent folders are created.
-      seed: which seed to draw, in [0, S).
+      seed: unused by the drawing (all seeds are drawn), checked to be in [0, S).
+
+    Returns:
+      The path written, as a `pathlib.Path`.
+    """
+    from matplotlib.colors import ListedColormap
+
+    arrays = validate_timeseries(ts, schedule)
+    z, policy = arrays["z"], arrays["policy"]
+    n_seeds = z.shape[0]
+    _check_seed(seed, n_seeds)
+    dt, cs, p, total, k = (
+        schedule.dt,
+        schedule.curious_start,
+        schedule.payload_start,
+        schedule.total,
+        schedule.k,
+    )
+    r = _relearn_steps(z[:, :, GVF_ROTATION], schedule)
+
+    fig = _new_figure(figsize=(11, 7), layout="constrained")
+    grid = fig.add_gridspec(2, 2, height_ratios=(1, 1.1))
+    top = fig.add_subplot(grid[0, :])
+    width = max(1, round(1.0 / dt))
+    rotate_share, _starts = _binned(
+        (policy[:, cs:] == POLICY_ROTATE).astype(float), width, np.nanmean
+    )
+    extent = ((cs - p) * dt, (total - p) * dt, n_seeds - 0.5, -0.5)
+    top.imshow(
+        rotate_share >= 0.5,
+        aspect="auto",
+        interpolation="nearest",
+        extent=extent,
+        cmap=ListedColormap(["#9ecae1", "#fd8d3c"]),
+        vmin=0,
+        vmax=1,
+    )
+    top.scatter(
+        (r - p) * dt,
+        np.arange(n_seeds),
+        marker="|",
+        s=120,
+        color="k",
+        label="relearned (Z quiet for k steps)",
+    )
+    top.axvline(0, color="red", lw=3, alpha=0.8, label="payload added")
+    top.set_yticks(np.arange(n_seeds))
+    top.set_ylabel("seed")
+    top.set_xlabel("time from the payload (s)   orange: rotate policy, blue: forward policy")
+    top.set_title("Target policy under curious control", loc="left", fontsize="medium")
+    top.legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize="small")
+
+    bars = fig.add_subplot(grid[1, 0])
+    shares = np.array(
+        [
+            [
+                _share(policy[s] == POLICY_ROTATE, *_segment_bounds(schedule, int(r[s]))[seg])
+                for seg in _SEGMENTS
+            ]
+            for s in range(n_seeds)
+        ]
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        mean = np.nanmean(shares, axis=0)
+        sd = np.nanstd(shares, axis=0, ddof=1) if n_seeds > 1 else np.zeros(len(_SEGMENTS))
+    xs = np.arange(len(_SEGMENTS))
+    bars.bar(
+        xs,
+        mean,
+        yerr=sd,
+        capsize=4,
+        color=[_SEGMENT_COLOURS[g] for g in _SEGMENTS],
+        alpha=0.8,
+        label=f"mean ± 1 sd over {n_seeds} seeds (ddof 1)",
+    )
+    for j in range(len(_SEGMENTS)):
+        bars.scatter(
+            np.full(n_seeds, xs[j]) + np.linspace(-0.2, 0.2, n_seeds),
+            shares[:, j],
+            s=10,
+            color="k",
+            zorder=3,
+            label="one seed" if j == 0 else None,
+        )
+    bars.set_xticks(xs, [_SEGMENT_LABELS[g] for g in _SEGMENTS])
+    bars.set_ylim(0, 1.05)
+    bars.set_ylabel("share of steps following\nthe rotate policy")
+    bars.legend(loc="upper right", fontsize="x-small")
+
+    hist = fig.add_subplot(grid[1, 1])
+    edges = np.arange(cs, total + 1, k)
+    for key, colour, label in (("action", "C1", "curious"), ("action_control", "grey", "control")):
+        counts = np.add.reduceat(arrays[key][:, cs:] == ACTION_ROTATE_CCW, edges[:-1] - cs, axis=1)[
+            :, : edges.size - 1
+        ]
+        m = counts.mean(axis=0)
+        spread = counts.std(axis=0, ddof=1) if n_seeds > 1 else np.zeros_like(m)
+        x = (edges - p) * dt
+        hist.stairs(m, x, color=colour, lw=1.2, label=f"{label}: mean over seeds")
+        hist.stairs(
+            m + spread,
+            x,
+            baseline=np.maximum(m - spread, 0),
+            fill=True,
+            color=colour,
+            alpha=0.2,
+            label="± 1 sd (ddof 1)" if key == "action" else None,
+        )
+    hist.axvline(0, color="red", lw=3, alpha=0.8)
+    hist.set_ylim(0, k * 1.05)
+    hist.set_xlabel("time from the payload (s)")
+    hist.set_ylabel(f"rotate-ccw steps per {k}-step bin")
+    hist.legend(loc="upper right", fontsize="x-small")
+    fig.suptitle("Behaviour under curious control (Figure 3)")
+    return _save(fig, path)
+
+
+def plot_relearning(ts: Mapping, schedule: Schedule, path) -> pathlib.Path:
+    """The rotation GVF's prediction error against the Monte-Carlo truth, curious and control.
+
+    The relative error |v̂ − v| / |v| at the sampled steps, time from the payload in s, the
+    median over seeds and the 25–75 % band, with the median over seeds of TRUTH_FACTOR times
+    the error before the payload (the level `truth_relearn_step` waits for) dotted.
 
     Returns:
       The path written, as a `pathlib.Path`.
     """
     arrays = validate_timeseries(ts, schedule)
-    z, policy, action = arrays["z"], arrays["policy"], arrays["action"]
-    n_seeds = z.shape[0]
-    seed = _check_seed(seed, n_seeds)
-    dt, p, total = schedule.dt, schedule.payload_start, schedule.total
-    r_all = _relearn_steps(z[:, :, GVF_ROTATION], schedule)
-    r = int(r_all[seed])
-    steps = np.arange(schedule.curious_start, total)
-    seconds = steps * dt
-
-    fig = _new_figure(figsize=(10, 6), layout="constrained")
-    top, bottom = fig.subplots(2, 1, sharex=True, height_ratios=(1, 1.4))
-
-    followed = policy[seed, schedule.curious_start :].astype(np.float64)
-    followed[followed < 0] = np.nan  # the non-reactive behaviour: no target policy to show
-    top.fill_between(
-        seconds,
-        0,
-        1,
-        where=followed == POLICY_ROTATE,
-        step="post",
-        transform=top.get_xaxis_transform(),
-        color="C1",
-        alpha=0.25,
-        lw=0,
-        label="rotate policy active",
+    p, dt = schedule.payload_start, schedule.dt
+    fig = _new_figure(figsize=(9, 4), layout="constrained")
+    ax = fig.subplots()
+    levels = []
+    for suffix, colour, label in (("", "C3", "curious"), ("_control", "grey", "control")):
+        error = relative_error(arrays[f"prediction{suffix}"], arrays[f"truth{suffix}"])
+        sampled = np.flatnonzero(~np.all(np.isnan(error), axis=0))
+        if sampled.size == 0:
+            continue
+        _band(ax, (sampled - p) * dt, error[:, sampled], colour, label)
+        before = sampled[sampled < p]
+        if before.size and not suffix:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                levels = TRUTH_FACTOR * np.nanmean(error[:, before], axis=1)
+    if len(levels):
+        ax.axhline(
+            float(np.nanmedian(levels)),
+            color="k",
+            ls=":",
+            lw=1,
+            label=f"{TRUTH_FACTOR:g} × the error before the payload (median)",
+        )
+    ax.axvline(0, color="red", lw=3, alpha=0.8, label="payload added")
+    ax.set_xlabel("time from the payload (s)")
+    ax.set_ylabel("rotation GVF: |v̂ − v| / |v|")
+    ax.set_ylim(bottom=0)
+    ax.legend(loc="upper right", fontsize="small")
+    ax.set_title(
+        "Relearning against the truth (Monte-Carlo roll-outs of the rotate policy)",
+        fontsize="medium",
     )
-    top.step(seconds, followed, where="post", color="k", lw=1)
-    top.axvline(p * dt, color="red", lw=4, alpha=0.8, label="payload added")
-    if r == p:
-        relearn_label = "never surprised"
-    elif r == total:
-        relearn_label = "still surprised at the end (censored)"
-    else:
-        relearn_label = f"relearned after {r - p} steps ({(r - p) * dt:.1f} s)"
-    top.axvline(r * dt, color="k", ls="--", lw=1.5, label=relearn_label)
-    top.set_yticks([POLICY_ROTATE, POLICY_FORWARD], ["rotate", "forward"])
-    top.set_ylim(-0.3, 1.3)
-    top.set_ylabel("target policy")
-    top.set_title(f"Target policy under curious control (seed {seed})", loc="left")
-    top.legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize="small")
-
-    starts, counts = _rotation_histogram(action[seed], _segment_bounds(schedule, r), schedule)
-    widths = (np.minimum(starts + schedule.k, total) - starts) * dt
-    bottom_of_bar = np.zeros(starts.size)
-    for j, segment in enumerate(_SEGMENTS):
-        bottom.bar(
-            starts * dt,
-            counts[:, j],
-            width=widths,
-            bottom=bottom_of_bar,
-            align="edge",
-            color=_SEGMENT_COLOURS[segment],
-            edgecolor="white",
-            lw=0.5,
-            label=_SEGMENT_LABELS[segment],
-        )
-        bottom_of_bar += counts[:, j]
-    if n_seeds > 1:
-        all_counts = np.stack(
-            [
-                _rotation_histogram(action[s], _segment_bounds(schedule, int(r_all[s])), schedule)[
-                    1
-                ].sum(axis=1)
-                for s in range(n_seeds)
-            ]
-        )
-        mean = all_counts.mean(axis=0)
-        edges = np.append(starts, total) * dt
-        bottom.stairs(mean, edges, color="k", lw=1, label=f"mean over {n_seeds} seeds")
-    bottom.axvline(p * dt, color="red", lw=4, alpha=0.8)
-    bottom.set_ylim(0, schedule.k * 1.05)
-    bottom.set_ylabel(f"rotate-ccw steps per {schedule.k}-step bin")
-    bottom.set_xlabel("time (s)")
-    bottom.set_title("Rotation steps, by segment", loc="left")
-    bottom.legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize="small")
-    bottom.set_xlim(schedule.curious_start * dt, total * dt)
-    fig.suptitle("Behaviour under curious control (Figure 3)")
     return _save(fig, path)

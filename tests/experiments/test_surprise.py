@@ -40,7 +40,10 @@ def test_the_shipped_config_holds_the_papers_numbers():
 @pytest.mark.parametrize(
     "text, message",
     [
-        ("[world]\nx = 1\n", r"unknown section \[world\]"),
+        ("[camera]\nx = 1\n", r"unknown section \[camera\]"),
+        ("[world]\npixel_sd = -1.0\n", r"world.pixel_sd = -1.0 is out of range"),
+        ("[world]\nsensor_noise = 1\n", r"world.sensor_noise must be true or false"),
+        ("[run]\ntruth_rollouts = 0\n", r"run.truth_rollouts = 0 is out of range"),
         ("[run]\nminutes = 1\n", r"run.minutes is not a known key"),
         ("[agent]\nlam = 1.5\n", r"agent.lam = 1.5 is out of range \[0.0, 1.0\]"),
         ("[agent]\nk = 2.5\n", r"agent.k must be an integer"),
@@ -86,14 +89,39 @@ def test_phases_and_payload_timing(tiny_run):
     )
 
 
+def test_the_truth_is_the_discounted_current_of_a_rotation_in_place(tiny_run):
+    """A rotation in place never meets a wall, so its current is the battery model's for the
+    turn at 0.2 m/s a wheel, plus noise: the Monte-Carlo truth must agree with the sum."""
+    from curio.envs import BatteryParams
+
+    config, out, _ = tiny_run
+    rc, ac = config.run, config.agent
+    ts = np.load(out / "timeseries.npz")
+    b = BatteryParams()
+    for key in ("truth", "truth_control"):
+        sampled = np.flatnonzero(~np.isnan(ts[key][0]))
+        first = rc.payload_start - rc.truth_lead
+        assert np.all((sampled - first) % rc.truth_every == 0) and sampled.size >= 3
+        for t in sampled:
+            kg = 2.3 if t >= rc.payload_start else 0.0
+            draw = b.idle + b.rotate * ac.turn_speed * (1 + b.rotate_payload * kg)
+            expected = -draw * sum(ac.rotation_gamma**k for k in range(rc.truth_horizon))
+            # the current's 20 mA noise: sd 20/√(1 − 0.64) of one roll-out, /√2 for two
+            assert ts[key][:, t] == pytest.approx(expected, abs=4 * 20 / 0.6 / np.sqrt(2))
+    assert np.all(np.isfinite(ts["prediction"]))
+
+
 def test_outputs_are_written(tiny_run):
     _, out, metrics = tiny_run
     assert json.loads(json.dumps(metrics)) == json.loads((out / "metrics.json").read_text())
     for name in ("config.toml", "config.json", "timeseries.npz", "metrics.json"):
         assert (out / name).stat().st_size > 0
-    for name in ("figure2.png", "figure3.png"):
+    for name in ("figure2.png", "figure3.png", "relearning.png"):
         assert (out / name).read_bytes().startswith(b"\x89PNG")
     saved = json.loads((out / "metrics.json").read_text())
+    assert set(saved) == {"metrics", "claims"}
+    assert set(saved["claims"]) == set(sm.CLAIMS)
+    saved = saved["metrics"]
     assert set(saved) >= {
         "rotation_z_peak_after_payload",
         "forward_z_peak_after_payload",
@@ -154,8 +182,8 @@ def test_the_payload_surprises_the_rotation_gvf_and_not_the_forward_one(tmp_path
         # ... while the forward GVF's surprise stays as it was before the load
         assert forward_after < 1.5 * forward_before
     # and the curious behaviour relearns faster than the non-reactive one
-    curious_steps = metrics["steps_to_relearn"]["per_seed"]
-    plain_steps = metrics["steps_to_relearn_nonreactive"]["per_seed"]
+    curious_steps = metrics["metrics"]["steps_to_relearn"]["per_seed"]
+    plain_steps = metrics["metrics"]["steps_to_relearn_nonreactive"]["per_seed"]
     assert all(c < p for c, p in zip(curious_steps, plain_steps, strict=True))
 
 

@@ -40,6 +40,8 @@ def empty_ts(n_seeds, total):
         ts[f"action{suffix}"] = np.zeros((n_seeds, total), np.int32)
         ts[f"payload{suffix}"] = np.zeros((n_seeds, total))
         ts[f"bump{suffix}"] = np.zeros((n_seeds, total), bool)
+        ts[f"prediction{suffix}"] = np.zeros((n_seeds, total))
+        ts[f"truth{suffix}"] = np.full((n_seeds, total), np.nan)
     return ts
 
 
@@ -172,59 +174,143 @@ def hand_built_ts():
     ts["policy_control"][:] = -1
     ts["payload"][:, 150:] = 2.27
     ts["payload_control"][:, 150:] = 2.27
+    # the truth, 100, sampled every 10 steps from 100; a 10 % error before the payload
+    for key in ("truth", "truth_control"):
+        ts[key][:, 100::10] = 100.0
+    for key in ("prediction", "prediction_control"):
+        ts[key][:] = 110.0
+    ts["prediction"][0, 150:200] = 200.0  # seed 0: 100 % off until 200, then 5 %
+    ts["prediction"][0, 200:] = 105.0
+    ts["prediction_control"][0, 150:300] = 200.0  # control: off until 300
+    ts["prediction_control"][0, 300:] = 105.0
+    ts["prediction_control"][1, 150:] = 200.0  # control seed 1: never back (censored)
     return ts
 
 
 EXPECTED = {
+    "rotation_z_peak_phase1": [5.0, 0.0],  # seed 1's NaN steps are skipped
+    "rotation_z_peak_phase1_after_warmup": [0.0, 0.0],  # WARMUP ≥ 50: the last step only
+    "rotation_peak_over_phase1_peak_after_warmup": [NAN, NAN],
+    "rotation_z_peak_phase2": [0.0, 0.0],
     "rotation_z_peak_after_payload": [1.0, 0.1],
+    "forward_z_peak_phase2": [3.0, 0.02],
     "forward_z_peak_after_payload": [0.15, 0.07],
+    "forward_quiet_share_after_payload": [1.0, 249 / 250],  # a NaN Z is not quiet
+    "forward_peak_ratio": [0.05, 3.5],
+    "rotation_peak_over_phase1_peak": [0.2, NAN],  # over a zero peak: NaN
+    "rotation_peak_over_forward_peak": [1 / 0.15, 0.1 / 0.07],
+    "ccw_stretch_after_payload": [35.0, 50.0],
+    "ccw_stretch_before_payload": [10.0, 25.0],
+    "ccw_stretch_ratio": [3.5, 2.0],
     "rotation_policy_fraction_before_payload": [0.3, 0.5],
     "rotation_policy_fraction_surprised": [0.8, NAN],
     "rotation_policy_fraction_after_relearning": [0.25, 0.4],
-    "rotation_action_fraction_before_payload": [0.1, 0.25],
-    "rotation_action_fraction_surprised": [0.7, NAN],
-    "rotation_action_fraction_after_relearning": [0.1, 0.2],
     "steps_to_relearn": [50.0, 0.0],
     "steps_to_relearn_nonreactive": [150.0, 250.0],
     "seconds_to_relearn": [1.5, 0.0],
     "censored": [0.0, 0.0],
     "censored_nonreactive": [0.0, 1.0],
+    "relearn_speedup_by_z": [3.0, 250.0],  # a zero-step relearning counts as one step
+    "truth_error_before_payload": [0.1, 0.1],
+    # seed 0: the 5-sample window from 190 averages (1 + 4 · 0.05)/5 = 0.24 > 0.15; from 200
+    # it is 0.05; seed 1 is within 1.5 × 0.1 from the payload on
+    "steps_to_truth": [50.0, 0.0],
+    "truth_censored": [0.0, 0.0],
+    "steps_to_truth_nonreactive": [150.0, 250.0],
+    "truth_censored_nonreactive": [0.0, 1.0],
+    "relearn_speedup_by_truth": [3.0, 250.0],
+    # no ccw step precedes a sample before the payload: nothing to return to, censored
+    "steps_to_truth_on_rotation_states": [250.0, 250.0],
+    "steps_to_truth_on_rotation_states_nonreactive": [250.0, 250.0],
+    "relearn_speedup_by_truth_on_rotation_states": [1.0, 1.0],
 }
 
 
+def metrics_of(ts, schedule=None):
+    return sm.compute_metrics(ts, schedule or METRIC_SCHED)["metrics"]
+
+
 def test_metrics_by_hand():
-    metrics = sm.compute_metrics(hand_built_ts(), METRIC_SCHED)
+    metrics = metrics_of(hand_built_ts())
     assert set(metrics) == set(EXPECTED)
     for name, per_seed in EXPECTED.items():
         got = metrics[name]
-        assert set(got) == {"mean", "std", "per_seed"}, name
+        assert set(got) == {"mean", "sd_over_seeds", "ddof", "n", "per_seed"}, name
         np.testing.assert_allclose(got["per_seed"], per_seed, rtol=1e-12, err_msg=name)
         present = [v for v in per_seed if not math.isnan(v)]
+        assert got["n"] == len(present) and got["ddof"] == 1
+        if not present:
+            assert math.isnan(got["mean"]) and math.isnan(got["sd_over_seeds"]), name
+            continue
         assert got["mean"] == pytest.approx(np.mean(present), rel=1e-12), name
-        assert got["std"] == pytest.approx(np.std(present), rel=1e-12, abs=1e-15), name
-    # spelled out for the headline numbers
-    assert metrics["steps_to_relearn"] == {"mean": 25.0, "std": 25.0, "per_seed": [50.0, 0.0]}
+        if len(present) > 1:
+            sd = np.std(present, ddof=1)
+            assert got["sd_over_seeds"] == pytest.approx(sd, rel=1e-12, abs=1e-15), name
+        else:
+            assert math.isnan(got["sd_over_seeds"]), name  # no spread from one seed
+    # spelled out for the headline numbers: the sample sd of 50 and 0 is 50/√2
+    assert metrics["steps_to_relearn"] == {
+        "mean": 25.0,
+        "sd_over_seeds": pytest.approx(50 / math.sqrt(2)),
+        "ddof": 1,
+        "n": 2,
+        "per_seed": [50.0, 0.0],
+    }
     assert metrics["rotation_policy_fraction_surprised"]["mean"] == pytest.approx(0.8)
-    assert metrics["rotation_policy_fraction_surprised"]["std"] == 0.0
     assert metrics["rotation_policy_fraction_after_relearning"]["mean"] == pytest.approx(0.325)
 
 
+def test_claims_by_hand():
+    claims = sm.compute_metrics(hand_built_ts(), METRIC_SCHED)["claims"]
+    assert set(claims) == set(sm.CLAIMS)
+    expect = {
+        "forward_calm_after_payload": [True, True],  # 1.0 and 0.996 ≥ 0.95
+        "forward_peak_unchanged": [True, False],  # 0.05 and 3.5 against ≤ 1.2
+        "load_spike_above_phase1_spike": [False, False],  # 0.2, and NaN fails
+        "load_spike_above_forward": [True, False],  # 6.7 and 1.4 against ≥ 3
+        "extended_rotation": [True, True],
+        "faster_by_surprise": [True, True],
+        "faster_by_truth": [True, True],
+        "load_spike_above_phase1_spike_after_warmup": [False, False],
+        "faster_by_truth_on_rotation_states": [False, False],
+    }
+    for name, holds in expect.items():
+        c = claims[name]
+        assert c["holds_per_seed"] == holds, name
+        assert c["holds_on"] == sum(holds) and c["seeds"] == 2
+        assert c["reproduced"] == all(holds), name  # 90 % of 2 seeds is both
+
+
+def test_nine_of_ten_seeds_reproduce_a_claim_and_eight_do_not():
+    ts = {k: np.concatenate([v] * 5) for k, v in hand_built_ts().items()}  # 10 seeds
+    ts["z"][:, 150:, 1] = 0.0  # the forward GVF quiet after the payload everywhere ...
+    ts["z"][0, 150:, 1] = 1.0  # ... but on seed 0
+    claim = sm.compute_metrics(ts, METRIC_SCHED)["claims"]["forward_calm_after_payload"]
+    assert (claim["holds_on"], claim["reproduced"]) == (9, True)
+    ts["z"][1, 150:, 1] = 1.0
+    claim = sm.compute_metrics(ts, METRIC_SCHED)["claims"]["forward_calm_after_payload"]
+    assert (claim["holds_on"], claim["reproduced"]) == (8, False)
+
+
 def test_metrics_are_json_ready_plain_floats():
-    metrics = sm.compute_metrics(hand_built_ts(), METRIC_SCHED)
-    text = json.dumps(metrics)
-    assert json.loads(text).keys() == metrics.keys()
-    for summary in metrics.values():
-        assert type(summary["mean"]) is float and type(summary["std"]) is float
+    result = sm.compute_metrics(hand_built_ts(), METRIC_SCHED)
+    text = json.dumps(result)
+    assert json.loads(text).keys() == result.keys()
+    for summary in result["metrics"].values():
+        assert type(summary["mean"]) is float and type(summary["sd_over_seeds"]) is float
         assert all(type(v) is float for v in summary["per_seed"])
         assert len(summary["per_seed"]) == 2
+    lines = sm.report(result, "runs/x")
+    assert any("figure2.png" in line for line in lines)
+    assert any("ddof 1" in line for line in lines)
 
 
 def test_metrics_empty_segment_everywhere_is_nan():
     ts = hand_built_ts()
     ts["z"][0, 150:, 0] = 0.0  # now neither seed is surprised
-    metrics = sm.compute_metrics(ts, METRIC_SCHED)
+    metrics = metrics_of(ts)
     surprised = metrics["rotation_policy_fraction_surprised"]
-    assert math.isnan(surprised["mean"]) and math.isnan(surprised["std"])
+    assert math.isnan(surprised["mean"]) and math.isnan(surprised["sd_over_seeds"])
     assert all(math.isnan(v) for v in surprised["per_seed"])
     assert metrics["steps_to_relearn"]["per_seed"] == [0.0, 0.0]
     # the after-relearning segment is then the whole payload phase [150, 400)
@@ -236,7 +322,7 @@ def test_metrics_empty_segment_everywhere_is_nan():
 def test_metrics_censored_seed():
     ts = hand_built_ts()
     ts["z"][0, 160:, 0] = 1.0  # seed 0 surprised to the end
-    metrics = sm.compute_metrics(ts, METRIC_SCHED)
+    metrics = metrics_of(ts)
     assert metrics["censored"]["per_seed"] == [1.0, 0.0]
     assert metrics["steps_to_relearn"]["per_seed"] == [250.0, 0.0]
     assert math.isnan(metrics["rotation_policy_fraction_after_relearning"]["per_seed"][0])
@@ -343,6 +429,10 @@ def synthetic_run(n_seeds):
             policy == 0, 4, np.where(rng.random(PLOT_SCHED.total) < 0.1, 3, 0)
         )
         ts["payload"][s, 1000:] = 2.27
+        for suffix, end_c in (("", end), ("_control", min(end + 200, PLOT_SCHED.total))):
+            ts[f"truth{suffix}"][s, 800::20] = 1000.0
+            error = np.where((t >= 1000) & (t < end_c), 0.5, 0.05)
+            ts[f"prediction{suffix}"][s] = 1000.0 * (1 + error)
     return ts
 
 
@@ -352,6 +442,12 @@ def test_plots_write_png(tmp_path, plot, n_seeds, seed):
     path = plot(synthetic_run(n_seeds), PLOT_SCHED, tmp_path / "sub" / "figure.png", seed=seed)
     data = path.read_bytes()
     assert data.startswith(PNG_SIGNATURE) and len(data) > 10_000
+
+
+@pytest.mark.parametrize("n_seeds", [1, 3])
+def test_relearning_plot_writes_png(tmp_path, n_seeds):
+    path = sm.plot_relearning(synthetic_run(n_seeds), PLOT_SCHED, tmp_path / "relearning.png")
+    assert path.read_bytes().startswith(PNG_SIGNATURE)
 
 
 @pytest.mark.parametrize("plot", [sm.plot_figure2, sm.plot_figure3])
@@ -366,14 +462,33 @@ def test_plot_seed_out_of_range(tmp_path, seed):
         sm.plot_figure3(synthetic_run(3), PLOT_SCHED, tmp_path / "x.png", seed=seed)
 
 
-def test_rotation_histogram_bins():
-    schedule = sm.Schedule(curious_start=10, payload_start=30, total=55, k=10)
-    action = np.zeros(55, np.int64)
-    action[[5, 12, 25, 31, 32, 41, 54]] = 4  # step 5 is before the curious period
-    bounds = {"before_payload": (10, 30), "surprised": (30, 42), "after_relearning": (42, 55)}
-    starts, counts = sm._rotation_histogram(action, bounds, schedule)
-    np.testing.assert_array_equal(starts, [10, 20, 30, 40, 50])  # the last bin is 5 steps
-    np.testing.assert_array_equal(counts, [[1, 0, 0], [1, 0, 0], [0, 2, 0], [0, 1, 0], [0, 0, 1]])
+def test_longest_run():
+    assert sm.longest_run([]) == 0 and sm.longest_run([False, False]) == 0
+    assert sm.longest_run([True, True, False, True, True, True, False]) == 3
+    assert sm.longest_run([True] * 4) == 4
+
+
+def test_truth_relearn_step_counts_only_the_chosen_samples():
+    ts = hand_built_ts()
+    where = np.zeros(400, bool)
+    where[[100, 110, 250, 260, 270, 280, 290]] = True  # before: 10 % error; after: 5 %
+    r, level = sm.truth_relearn_step(ts["prediction"][0], ts["truth"][0], METRIC_SCHED, where)
+    assert (r, level) == (250, pytest.approx(0.1))
+
+
+def test_truth_relearn_step_without_samples_before_the_payload_is_censored():
+    truth = np.full(400, np.nan)
+    truth[200::10] = 50.0
+    r, level = sm.truth_relearn_step(np.full(400, 50.0), truth, METRIC_SCHED)
+    assert r == 400 and math.isnan(level)
+
+
+def test_binned_keeps_every_spike():
+    values = np.zeros(95)
+    values[57] = 3.0
+    peaks, starts = sm._binned(values, 10)
+    np.testing.assert_array_equal(starts, np.arange(0, 95, 10))
+    assert peaks[5] == 3.0 and peaks.sum() == 3.0
 
 
 def test_import_does_not_pull_in_matplotlib():

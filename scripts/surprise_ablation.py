@@ -1,0 +1,179 @@
+"""Which of seed A's claims hold under each reading the paper leaves open (issue 15, item 4).
+
+Each cell is the shipped config with a few keys changed; each runs `--seeds` seeds (a curious
+and a control run each) and is summarised by how many seeds each of the paper's claims holds on
+(`surprise_metrics.CLAIMS`; reproduced: ≥ 90 % of the seeds). The readings:
+
+  Z steps   `on_policy_surprise`: Z over only the steps with ρ > 0 ("ρ>0"), or over all ("all")
+  sign      `unsigned_surprise`, `draw_cumulant`: |Z| ("|Z|"), or signed Z with the draw,
+            −current, as the cumulant ("+draw")
+  pick      `pick_others`: Eq. 2's random pick over all policies ("all") or the others ("j≠i")
+  noise     `[world] sensor_noise`: the webcam's, current's and wheels' noise off or on
+
+Usage:
+  python scripts/surprise_ablation.py --seeds 10 --markdown docs/surprise_ablation.md
+  python scripts/surprise_ablation.py --cells shipped,literal --seeds 2   # some cells only
+
+Every cell's run directory (metrics.json, figures) stays under --out/<cell>; a cell already
+finished there is read back rather than run again, so a stopped sweep can be continued.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import pathlib
+import sys
+import time
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from curio.experiments import surprise  # noqa: E402
+from curio.experiments import surprise_metrics as sm  # noqa: E402
+
+# cell -> (Z steps on_policy, unsigned, draw, pick_others, sensor_noise)
+CELLS = {
+    "main-before": (True, True, False, False, False),
+    "noise": (True, True, False, False, True),
+    "noise+signed": (True, False, True, False, True),
+    "noise+others": (True, True, False, True, True),
+    "noise+signed+others": (True, False, True, True, True),
+    "quiet+signed+others": (True, False, True, True, False),
+    "all-steps+signed+others": (False, False, True, True, True),
+    "literal": (False, False, True, False, True),
+}
+
+
+def describe(cell) -> dict[str, str]:
+    on_policy, unsigned, draw, others, noise = cell
+    return {
+        "Z steps": "ρ>0" if on_policy else "all",
+        "sign": "|Z|" if unsigned else ("+draw" if draw else "signed current"),
+        "pick": "j≠i" if others else "all",
+        "noise": "on" if noise else "off",
+    }
+
+
+def configure(base: surprise.SurpriseConfig, cell) -> surprise.SurpriseConfig:
+    on_policy, unsigned, draw, others, noise = cell
+    agent = dataclasses.replace(
+        base.agent,
+        on_policy_surprise=on_policy,
+        unsigned_surprise=unsigned,
+        draw_cumulant=draw,
+        pick_others=others,
+    )
+    world = dataclasses.replace(base.world, sensor_noise=noise)
+    return dataclasses.replace(base, agent=agent, world=world)
+
+
+def table(results: dict[str, dict], seeds: int) -> str:
+    claims = list(sm.CLAIMS)
+    head = ["cell", "Z steps", "sign", "pick", "noise", *claims]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for name, result in results.items():
+        d = describe(CELLS[name])
+        marks = []
+        for c in claims:
+            got = result["claims"][c]
+            marks.append(f"{got['holds_on']}/{got['seeds']}" + (" ✓" if got["reproduced"] else ""))
+        lines.append("| " + " | ".join([name, *d.values(), *marks]) + " |")
+    key = [
+        "",
+        f"Each cell: {seeds} seeds, a curious and a control run each; n/{seeds} is how many seeds",
+        "the claim holds on, ✓ where that is ≥ 90 % (reproduced).",
+        "Claims (surprise_metrics.CLAIMS):",
+    ]
+    key += [
+        f"- `{c}`: {sm.CLAIMS[c][3]} ({sm.CLAIMS[c][0]} {sm.CLAIMS[c][1]} {sm.CLAIMS[c][2]:g})"
+        for c in claims
+    ]
+    numbers = ["", "| cell | " + " | ".join(_NUMBERS) + " |", "|" + "---|" * (len(_NUMBERS) + 1)]
+    for name, result in results.items():
+        m = result["metrics"]
+        cells = [f"{m[k]['mean']:.3g} ± {m[k]['sd_over_seeds']:.2g}" for k in _NUMBERS]
+        numbers.append("| " + " | ".join([name, *cells]) + " |")
+    numbers.append("")
+    numbers.append("Mean ± sd over seeds (ddof 1).")
+    return "\n".join(lines + key + numbers) + "\n"
+
+
+_NUMBERS = (
+    "rotation_z_peak_phase1",
+    "rotation_z_peak_after_payload",
+    "forward_z_peak_phase2",
+    "forward_z_peak_after_payload",
+    "forward_quiet_share_after_payload",
+    "ccw_stretch_before_payload",
+    "ccw_stretch_after_payload",
+    "steps_to_truth",
+    "steps_to_truth_nonreactive",
+)
+
+
+def rescore(config: surprise.SurpriseConfig, run_dir: pathlib.Path) -> dict:
+    """The metrics of a finished run from its saved time series (metrics.json rewritten)."""
+    import numpy as np
+
+    rc = config.run
+    schedule = sm.Schedule(
+        curious_start=rc.curious_start,
+        payload_start=rc.payload_start,
+        total=rc.total,
+        dt=rc.dt,
+        tau=config.agent.tau,
+        k=config.agent.k,
+    )
+    metrics = sm.compute_metrics(dict(np.load(run_dir / "timeseries.npz")), schedule)
+    (run_dir / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    return metrics
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--config", default=str(ROOT / "configs" / "surprise_pen.toml"))
+    parser.add_argument("--seeds", type=int, default=10)
+    parser.add_argument("--cells", default=",".join(CELLS), help="comma-separated cell names")
+    parser.add_argument("--out", default="runs/ablation")
+    parser.add_argument("--markdown", default=None, help="write the table to this file")
+    args = parser.parse_args(argv)
+    names = [c for c in args.cells.split(",") if c]
+    unknown = [c for c in names if c not in CELLS]
+    if unknown:
+        parser.error(f"unknown cells {unknown}; allowed: {list(CELLS)}")
+    base = surprise.load_config(args.config)
+    out = pathlib.Path(args.out)
+    results = {}
+    for name in names:
+        run_dir = out / name
+        saved = run_dir / "metrics.json"
+        config = configure(base, CELLS[name])
+        resolved = json.loads(json.dumps({"seeds": args.seeds, **dataclasses.asdict(config)}))
+        done = (
+            saved.exists()
+            and (run_dir / "config.json").exists()
+            and json.loads((run_dir / "config.json").read_text()) == resolved
+        )
+        started = time.perf_counter()
+        if done:  # scored again with the metrics as they are now
+            results[name] = rescore(config, run_dir)
+        else:
+            results[name] = surprise.run(
+                config, run_dir, seeds=args.seeds, overwrite=True, progress=False
+            )
+        print(f"{name}: {time.perf_counter() - started:.0f} s", file=sys.stderr, flush=True)
+        text = table(results, args.seeds)
+        if args.markdown:
+            pathlib.Path(args.markdown).write_text(
+                "# Seed A: the paper's claims under each reading it leaves open\n\n"
+                f"`python scripts/surprise_ablation.py --seeds {args.seeds}` on the shipped config "
+                "with the keys of each cell changed.\n\n" + text
+            )
+    print(table(results, args.seeds))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
