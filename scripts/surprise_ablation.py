@@ -113,18 +113,20 @@ _NUMBERS = (
 )
 
 
-def rescore(config: surprise.SurpriseConfig, run_dir: pathlib.Path) -> dict:
-    """The metrics of a finished run from its saved time series (metrics.json rewritten)."""
+def rescore(run_dir: pathlib.Path) -> dict:
+    """The metrics of a finished run from its saved time series and config.json, scored by the
+    metrics as they are now (metrics.json rewritten)."""
     import numpy as np
 
-    rc = config.run
+    saved = json.loads((run_dir / "config.json").read_text())
+    rc = surprise.RunConfig(**{k: v for k, v in saved["run"].items() if k != "seed"})
     schedule = sm.Schedule(
         curious_start=rc.curious_start,
         payload_start=rc.payload_start,
         total=rc.total,
         dt=rc.dt,
-        tau=config.agent.tau,
-        k=config.agent.k,
+        tau=saved["agent"]["tau"],
+        k=saved["agent"]["k"],
     )
     metrics = sm.compute_metrics(dict(np.load(run_dir / "timeseries.npz")), schedule)
     (run_dir / "metrics.json").write_text(json.dumps(metrics, indent=2))
@@ -138,6 +140,11 @@ def main(argv=None) -> int:
     parser.add_argument("--cells", default=",".join(CELLS), help="comma-separated cell names")
     parser.add_argument("--out", default="runs/ablation")
     parser.add_argument("--markdown", default=None, help="write the table to this file")
+    parser.add_argument(
+        "--rescore",
+        action="store_true",
+        help="only score again the cells already run in --out (whatever config they ran)",
+    )
     args = parser.parse_args(argv)
     names = [c for c in args.cells.split(",") if c]
     unknown = [c for c in names if c not in CELLS]
@@ -157,8 +164,10 @@ def main(argv=None) -> int:
             and json.loads((run_dir / "config.json").read_text()) == resolved
         )
         started = time.perf_counter()
-        if done:  # scored again with the metrics as they are now
-            results[name] = rescore(config, run_dir)
+        if done or (args.rescore and (run_dir / "timeseries.npz").exists()):
+            results[name] = rescore(run_dir)  # scored again with the metrics as they are now
+        elif args.rescore:
+            continue
         else:
             results[name] = surprise.run(
                 config, run_dir, seeds=args.seeds, overwrite=True, progress=False

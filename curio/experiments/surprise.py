@@ -7,10 +7,10 @@ a key: step t draws its randomness from `fold_in(key, t)`, so it can be cut into
 one `lax.scan`, checkpointed between chunks and resumed with the same result.
 
 The truth of the rotation question: every `truth_every` steps from `truth_lead` steps before
-the payload, the world state is copied and the rotate policy rolled out from it with the
-world's own step (`truth_rollouts` roll-outs of `truth_horizon` steps, vmapped, each with its
-own sensor noise), giving a Monte-Carlo estimate of the true discounted current that the
-rotation GVF predicts there.
+the payload (every `truth_dense_every` over the payload's first `truth_dense_steps`), the world
+state is copied and the rotate policy rolled out from it with the world's own step
+(`truth_rollouts` roll-outs of `truth_horizon` steps, vmapped, each with its own sensor noise):
+a Monte-Carlo estimate of the discounted current that the rotation GVF predicts there.
 """
 
 from __future__ import annotations
@@ -55,6 +55,9 @@ class RunConfig:
         the load is the level relearning is measured against).
       truth_rollouts: roll-outs of the rotate policy a state; their mean is the estimate.
       truth_horizon: steps a roll-out lasts; γ^H of the value lies beyond it (0.8⁴⁰ ≈ 1e-4).
+      truth_dense_every, truth_dense_steps: over the first `truth_dense_steps` steps of the
+        payload the truth is estimated every `truth_dense_every` steps instead, to resolve
+        relearning that takes seconds.
     """
 
     nonreactive_minutes: float = 10.0
@@ -68,6 +71,8 @@ class RunConfig:
     truth_lead: int = 2000
     truth_rollouts: int = 2
     truth_horizon: int = 40
+    truth_dense_every: int = 20
+    truth_dense_steps: int = 2000
 
     def steps(self, minutes: float) -> int:
         return round(minutes * 60 / self.dt)
@@ -137,6 +142,8 @@ _RANGES: dict[str, dict[str, tuple]] = {
         "truth_lead": (0, None),
         "truth_rollouts": (1, 64),
         "truth_horizon": (1, 1000),
+        "truth_dense_every": (1, None),
+        "truth_dense_steps": (0, None),
     },
     "world": {
         "pixel_sd": (0.0, 64.0),
@@ -379,7 +386,10 @@ def _truth(truth_all, worlds, start: int, end: int, rc: RunConfig) -> np.ndarray
     [seeds, 2, end − start]."""
     first = rc.payload_start - rc.truth_lead
     steps = np.arange(start, end)
-    sampled = np.flatnonzero((steps >= first) & ((steps - first) % rc.truth_every == 0))
+    sparse = (steps >= first) & ((steps - first) % rc.truth_every == 0)
+    offset = steps - rc.payload_start
+    dense = (offset >= 0) & (offset < rc.truth_dense_steps) & (offset % rc.truth_dense_every == 0)
+    sampled = np.flatnonzero(sparse | dense)
     shape = (*jax.tree.leaves(worlds)[0].shape[:2], end - start)
     out = np.full(shape, np.nan, np.float32)
     if sampled.size:

@@ -719,11 +719,26 @@ def _aligned(values, onsets, before: int, after: int) -> np.ndarray:
     return out
 
 
+def _nan_quantiles(rows, qs) -> np.ndarray:
+    """`np.nanpercentile(rows, 100 · qs, axis=0)` (linear interpolation) in one sort, [Q, N]:
+    NumPy's own falls back to a Python loop over the columns when any value is NaN."""
+    rows = np.sort(np.asarray(rows, np.float64), axis=0)  # NaN sorts last
+    count = np.sum(~np.isnan(rows), axis=0)
+    out = np.full((len(qs), rows.shape[1]), np.nan)
+    have = count > 0
+    cols = np.flatnonzero(have)
+    for i, q in enumerate(qs):
+        pos = q * (count[have] - 1)
+        lo = np.floor(pos).astype(int)
+        hi = np.minimum(lo + 1, count[have] - 1)
+        frac = pos - lo
+        out[i, have] = rows[lo, cols] * (1 - frac) + rows[hi, cols] * frac
+    return out
+
+
 def _band(ax, x, rows, colour, label):
     """Median over the rows and the 25–75 % band, where at least one row has a value."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        low, mid, high = np.nanpercentile(rows, [25, 50, 75], axis=0)
+    low, mid, high = _nan_quantiles(rows, (0.25, 0.5, 0.75))
     ax.fill_between(x, low, high, color=colour, alpha=0.25, lw=0)
     ax.plot(x, mid, color=colour, lw=1.2, label=f"{label}: median, 25–75 % band")
 
@@ -756,7 +771,8 @@ def plot_figure2(ts: Mapping, schedule: Schedule, path, seed: int = 0) -> pathli
     onsets = _first_rotation(arrays["action"], p)
     onsets_control = _first_rotation(arrays["action_control"], p)
 
-    fig = _new_figure(figsize=(12, 6), layout="constrained")
+    fig = _new_figure(figsize=(12, 6))  # fixed margins: a constrained layout draws twice
+    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.09, top=0.9, wspace=0.06, hspace=0.2)
     axes = fig.subplots(2, 2, sharey=True, width_ratios=(2.2, 1))
     finite = np.concatenate([z[np.isfinite(z)], [schedule.tau]])
     top = max(1.05 * float(np.max(finite)), 2 * schedule.tau)
@@ -778,8 +794,8 @@ def plot_figure2(ts: Mapping, schedule: Schedule, path, seed: int = 0) -> pathli
             left.axvline(boundary * dt, color="k", lw=0.8)
         for start, label in (
             (0, "1 non-reactive"),
-            (schedule.curious_start, "2 curious"),
-            (p, "3 payload on"),
+            (schedule.curious_start, "2"),
+            (p, "3 payload"),
         ):
             left.text(
                 start * dt,
@@ -819,8 +835,9 @@ def plot_figure3(ts: Mapping, schedule: Schedule, path, seed: int = 0) -> pathli
     majority in each 1-s bin), time from the payload in s, each seed's relearn step
     (`relearn_step`) ticked. Bottom left: the share of steps following the rotate policy before
     the payload, while surprised and after relearning, mean over seeds with ± 1 sd error bars
-    (ddof 1) and each seed as a dot. Bottom right: rotate-ccw steps in k-step bins from the
-    payload, mean over seeds ± 1 sd, the curious run against the control run.
+    (ddof 1) and each seed as a dot. Bottom right: rotate-ccw steps over the
+    curious period in bins of 4k steps as a share of the bin, mean over seeds ± 1 sd, the curious
+    run against the control run (from the payload, when the two part).
 
     Args:
       ts: time series with the keys of `TIMESERIES_KEYS`, [S, T, …].
@@ -846,8 +863,18 @@ def plot_figure3(ts: Mapping, schedule: Schedule, path, seed: int = 0) -> pathli
     )
     r = _relearn_steps(z[:, :, GVF_ROTATION], schedule)
 
-    fig = _new_figure(figsize=(11, 7), layout="constrained")
-    grid = fig.add_gridspec(2, 2, height_ratios=(1, 1.1))
+    fig = _new_figure(figsize=(11, 7))  # fixed margins: a constrained layout draws twice
+    grid = fig.add_gridspec(
+        2,
+        2,
+        height_ratios=(1, 1.1),
+        left=0.08,
+        right=0.8,
+        bottom=0.08,
+        top=0.9,
+        hspace=0.3,
+        wspace=0.3,
+    )
     top = fig.add_subplot(grid[0, :])
     width = max(1, round(1.0 / dt))
     rotate_share, _starts = _binned(
@@ -914,31 +941,26 @@ def plot_figure3(ts: Mapping, schedule: Schedule, path, seed: int = 0) -> pathli
     bars.set_xticks(xs, [_SEGMENT_LABELS[g] for g in _SEGMENTS])
     bars.set_ylim(0, 1.05)
     bars.set_ylabel("share of steps following\nthe rotate policy")
-    bars.legend(loc="upper right", fontsize="x-small")
+    bars.legend(loc="lower center", fontsize="x-small")
 
     hist = fig.add_subplot(grid[1, 1])
-    edges = np.arange(cs, total + 1, k)
-    for key, colour, label in (("action", "C1", "curious"), ("action_control", "grey", "control")):
-        counts = np.add.reduceat(arrays[key][:, cs:] == ACTION_ROTATE_CCW, edges[:-1] - cs, axis=1)[
-            :, : edges.size - 1
-        ]
-        m = counts.mean(axis=0)
-        spread = counts.std(axis=0, ddof=1) if n_seeds > 1 else np.zeros_like(m)
-        x = (edges - p) * dt
-        hist.stairs(m, x, color=colour, lw=1.2, label=f"{label}: mean over seeds")
-        hist.stairs(
-            m + spread,
-            x,
-            baseline=np.maximum(m - spread, 0),
-            fill=True,
-            color=colour,
-            alpha=0.2,
-            label="± 1 sd (ddof 1)" if key == "action" else None,
-        )
+    span = 4 * k  # bins of 4k steps: the k-step blocks alone alternate 0 and k
+    for key, colour, label, first in (
+        ("action", "C1", "curious", cs),
+        ("action_control", "grey", "control (non-reactive)", p),
+    ):
+        ccw = (arrays[key][:, first:] == ACTION_ROTATE_CCW).astype(float)
+        share, starts = _binned(ccw, span, np.nanmean)
+        m = share.mean(axis=0)
+        spread = share.std(axis=0, ddof=1) if n_seeds > 1 else np.zeros_like(m)
+        x = (first + starts - p) * dt
+        hist.step(x, m, where="post", color=colour, lw=1.2, label=f"{label}: mean over seeds")
+        hist.fill_between(x, m - spread, m + spread, step="post", color=colour, alpha=0.2, lw=0)
     hist.axvline(0, color="red", lw=3, alpha=0.8)
-    hist.set_ylim(0, k * 1.05)
+    hist.set_ylim(0, 1.05)
+    hist.set_xlim((cs - p) * dt, (total - p) * dt)
     hist.set_xlabel("time from the payload (s)")
-    hist.set_ylabel(f"rotate-ccw steps per {k}-step bin")
+    hist.set_ylabel(f"share of steps rotating ccw\n(bins of {span} steps, ± 1 sd band)")
     hist.legend(loc="upper right", fontsize="x-small")
     fig.suptitle("Behaviour under curious control (Figure 3)")
     return _save(fig, path)
@@ -947,44 +969,54 @@ def plot_figure3(ts: Mapping, schedule: Schedule, path, seed: int = 0) -> pathli
 def plot_relearning(ts: Mapping, schedule: Schedule, path) -> pathlib.Path:
     """The rotation GVF's prediction error against the Monte-Carlo truth, curious and control.
 
-    The relative error |v̂ − v| / |v| at the sampled steps, time from the payload in s, the
-    median over seeds and the 25–75 % band, with the median over seeds of TRUTH_FACTOR times
-    the error before the payload (the level `truth_relearn_step` waits for) dotted.
+    The relative error |v̂ − v| / |v| at the sampled steps, averaged over TRUTH_WINDOW samples
+    a seed, time from the payload in s, the median over seeds and the 25–75 % band; left at
+    every sampled state, right only at those reached by a ccw rotation (the states the rotation
+    question's own policy visits). The median over seeds of TRUTH_FACTOR times the error before
+    the payload (the level `truth_relearn_step` waits for) is dotted.
 
     Returns:
       The path written, as a `pathlib.Path`.
     """
     arrays = validate_timeseries(ts, schedule)
     p, dt = schedule.payload_start, schedule.dt
-    fig = _new_figure(figsize=(9, 4), layout="constrained")
-    ax = fig.subplots()
-    levels = []
-    for suffix, colour, label in (("", "C3", "curious"), ("_control", "grey", "control")):
-        error = relative_error(arrays[f"prediction{suffix}"], arrays[f"truth{suffix}"])
-        sampled = np.flatnonzero(~np.all(np.isnan(error), axis=0))
-        if sampled.size == 0:
-            continue
-        _band(ax, (sampled - p) * dt, error[:, sampled], colour, label)
-        before = sampled[sampled < p]
-        if before.size and not suffix:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", RuntimeWarning)
-                levels = TRUTH_FACTOR * np.nanmean(error[:, before], axis=1)
-    if len(levels):
-        ax.axhline(
-            float(np.nanmedian(levels)),
-            color="k",
-            ls=":",
-            lw=1,
-            label=f"{TRUTH_FACTOR:g} × the error before the payload (median)",
-        )
-    ax.axvline(0, color="red", lw=3, alpha=0.8, label="payload added")
-    ax.set_xlabel("time from the payload (s)")
-    ax.set_ylabel("rotation GVF: |v̂ − v| / |v|")
-    ax.set_ylim(bottom=0)
-    ax.legend(loc="upper right", fontsize="small")
-    ax.set_title(
-        "Relearning against the truth (Monte-Carlo roll-outs of the rotate policy)",
-        fontsize="medium",
-    )
+    fig = _new_figure(figsize=(12, 4))  # fixed margins: a constrained layout draws twice
+    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.13, top=0.85, wspace=0.05)
+    axes = fig.subplots(1, 2, sharey=True)
+    for ax, only_rotation, title in (
+        (axes[0], False, "every sampled state"),
+        (axes[1], True, "states reached by a ccw rotation"),
+    ):
+        levels = []
+        for suffix, colour, label in (("", "C3", "curious"), ("_control", "grey", "control")):
+            error = relative_error(arrays[f"prediction{suffix}"], arrays[f"truth{suffix}"])
+            if only_rotation:
+                after_ccw = np.zeros_like(error, bool)
+                after_ccw[:, 1:] = arrays[f"action{suffix}"][:, :-1] == ACTION_ROTATE_CCW
+                error = np.where(after_ccw, error, np.nan)
+            sampled = np.flatnonzero(~np.all(np.isnan(arrays[f"truth{suffix}"]), axis=0))
+            if sampled.size == 0:
+                continue
+            smooth, starts = _binned(error[:, sampled], TRUTH_WINDOW, np.nanmean)
+            _band(ax, (sampled[starts] - p) * dt, smooth, colour, label)
+            before = sampled[sampled < p]
+            if before.size and not suffix:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", RuntimeWarning)
+                    levels = TRUTH_FACTOR * np.nanmean(error[:, before], axis=1)
+        if len(levels) and np.any(np.isfinite(levels)):
+            ax.axhline(
+                float(np.nanmedian(levels)),
+                color="k",
+                ls=":",
+                lw=1,
+                label=f"{TRUTH_FACTOR:g} × the error before the payload (median)",
+            )
+        ax.axvline(0, color="red", lw=3, alpha=0.8, label="payload added")
+        ax.set_xlabel("time from the payload (s)")
+        ax.set_title(title, fontsize="medium")
+        ax.legend(loc="upper right", fontsize="x-small")
+    axes[0].set_ylabel(f"rotation GVF: |v̂ − v| / |v|\n(mean of {TRUTH_WINDOW} samples)")
+    axes[0].set_ylim(bottom=0)
+    fig.suptitle("Relearning against the truth (Monte-Carlo roll-outs of the rotate policy)")
     return _save(fig, path)

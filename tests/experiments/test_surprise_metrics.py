@@ -483,6 +483,16 @@ def test_truth_relearn_step_without_samples_before_the_payload_is_censored():
     assert r == 400 and math.isnan(level)
 
 
+def test_nan_quantiles_agree_with_numpy():
+    rng = np.random.default_rng(3)
+    rows = rng.standard_normal((7, 50))
+    rows[rng.random((7, 50)) < 0.3] = np.nan
+    rows[:, 4] = np.nan  # a column with no value at all
+    with np.errstate(all="ignore"), pytest.warns(RuntimeWarning):
+        want = np.nanpercentile(rows, [25, 50, 75], axis=0)
+    np.testing.assert_allclose(sm._nan_quantiles(rows, (0.25, 0.5, 0.75)), want, rtol=1e-12)
+
+
 def test_binned_keeps_every_spike():
     values = np.zeros(95)
     values[57] = 3.0
