@@ -101,7 +101,10 @@ def test_the_truth_is_the_discounted_current_of_a_rotation_in_place(tiny_run):
     for key in ("truth", "truth_control"):
         sampled = np.flatnonzero(~np.isnan(ts[key][0]))
         first = rc.payload_start - rc.truth_lead
-        assert np.all((sampled - first) % rc.truth_every == 0) and sampled.size >= 3
+        dense = (sampled >= rc.payload_start) & (sampled < rc.payload_start + 2000)
+        assert np.all((sampled[~dense] - first) % rc.truth_every == 0)
+        assert np.all((sampled[dense] - rc.payload_start) % rc.truth_dense_every == 0)
+        assert np.sum(dense) == 10  # every 20 steps over the 200 payload steps of TINY
         for t in sampled:
             kg = 2.3 if t >= rc.payload_start else 0.0
             draw = b.idle + b.rotate * ac.turn_speed * (1 + b.rotate_payload * kg)
@@ -163,28 +166,22 @@ def test_resume_refuses_a_different_config(tiny_run, tmp_path):
 
 
 def test_the_payload_surprises_the_rotation_gvf_and_not_the_forward_one(tmp_path):
-    """The paper's qualitative result, at its durations, for two seeds (about 20 s)."""
+    """The paper's qualitative result, at its durations and the shipped readings, for two
+    seeds (about a minute): the claims the 10-seed runs reproduce hold on both."""
     config = surprise.load_config(ROOT / "configs" / "surprise_pen.toml")
     rc = config.run
-    metrics = surprise.run(config, tmp_path / "run", seeds=2, progress=False)
+    result = surprise.run(config, tmp_path / "run", seeds=2, progress=False)
+    metrics, claims = result["metrics"], result["claims"]
+    # the forward GVF stays below τ after the load; the load holds the robot rotating longer
+    # than any rotation before it; Z goes quiet sooner than under the non-reactive behaviour
+    for name in ("forward_calm_after_payload", "extended_rotation", "faster_by_surprise"):
+        assert claims[name]["holds_on"] == 2, (name, claims[name])
+    # the load surprises the rotation GVF well past τ and past its peak in phase 2
+    after = np.asarray(metrics["rotation_z_peak_after_payload"]["per_seed"])
+    before = np.asarray(metrics["rotation_z_peak_phase2"]["per_seed"])
+    assert np.all(after > np.maximum(1.3 * before, 2 * config.agent.tau))
     ts = np.load(tmp_path / "run" / "timeseries.npz")
-    z = ts["z"]
-    curious = slice(rc.curious_start, rc.payload_start)
-    after = slice(rc.payload_start, rc.payload_start + 2000)
-    for seed in range(2):
-        rotation_before, rotation_after = z[seed, curious, 0].max(), z[seed, after, 0].max()
-        forward_before, forward_after = (
-            z[seed, curious, 1].max(),
-            z[seed, rc.payload_start :, 1].max(),
-        )
-        # the load surprises the rotation GVF well past τ and past anything before it ...
-        assert rotation_after > max(1.3 * rotation_before, 2 * config.agent.tau)
-        # ... while the forward GVF's surprise stays as it was before the load
-        assert forward_after < 1.5 * forward_before
-    # and the curious behaviour relearns faster than the non-reactive one
-    curious_steps = metrics["metrics"]["steps_to_relearn"]["per_seed"]
-    plain_steps = metrics["metrics"]["steps_to_relearn_nonreactive"]["per_seed"]
-    assert all(c < p for c, p in zip(curious_steps, plain_steps, strict=True))
+    assert ts["z"].shape == (2, rc.total, 2)
 
 
 def test_a_used_directory_is_not_overwritten_by_mistake(tiny_run, tmp_path):
