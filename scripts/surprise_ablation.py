@@ -50,7 +50,7 @@ def describe(cell) -> dict[str, str]:
     on_policy, unsigned, draw, others, noise = cell
     return {
         "Z steps": "ρ>0" if on_policy else "all",
-        "sign": "|Z|" if unsigned else ("+draw" if draw else "signed current"),
+        "sign": "\\|Z\\|" if unsigned else ("+draw" if draw else "signed current"),
         "pick": "j≠i" if others else "all",
         "noise": "on" if noise else "off",
     }
