@@ -167,9 +167,13 @@ def test_resume_refuses_a_different_config(tiny_run, tmp_path):
 
 def test_the_payload_surprises_the_rotation_gvf_and_not_the_forward_one(tmp_path):
     """The paper's qualitative result, at its durations and the shipped readings, for two
-    seeds (about a minute): the claims the 10-seed runs reproduce hold on both."""
+    seeds (about 80 s of CPU): the claims the 10-seed runs reproduce hold on both."""
+    import dataclasses
+
     config = surprise.load_config(ROOT / "configs" / "surprise_pen.toml")
-    rc = config.run
+    # few truth roll-outs: this test asserts nothing about the truth, and they cost time
+    rc = dataclasses.replace(config.run, truth_every=2000, truth_dense_steps=0)
+    config = dataclasses.replace(config, run=rc)
     result = surprise.run(config, tmp_path / "run", seeds=2, progress=False)
     metrics, claims = result["metrics"], result["claims"]
     # the forward GVF stays below τ after the load; the load holds the robot rotating longer
