@@ -25,8 +25,32 @@ __all__ = [
 ]
 
 DEFAULT_CONFIG = "configs/robot_create.toml"
-FAULT_KINDS = ("noise", "checksum", "drop", "stall", "disconnect", "payload")  # "all"
-SAFETY_KINDS = ("cliff", "wheel_drop")  # asked for by name: the OI then drops to Passive
+# "all" (as curio.robot.fake.FAULT_KINDS, repeated here so that this module stays light)
+FAULT_KINDS = (
+    "noise",
+    "checksum",
+    "drop",
+    "stall",
+    "disconnect",
+    "camera_freeze",
+    "camera_loss",
+    "agent_hang",
+    "payload",
+)
+# asked for by name: the OI then drops to Passive (and the wheels are held until acknowledged),
+# or the run ends
+SAFETY_KINDS = ("cliff", "wheel_drop", "agent_kill")
+# the fault kind -> the stop cause it is measured under, from the fault's start (a port outage:
+# from the moment the port is back, when the driver's handshake sends the stop)
+STOP_CAUSES = {
+    "stall": "stale_sensors",
+    "disconnect": "port_outage",
+    "camera_freeze": "dead_camera",
+    "camera_loss": "dead_camera",
+    "agent_hang": "agent_hang",
+    "cliff": "safety",
+    "wheel_drop": "safety",
+}
 # metrics.json holds exactly these keys (issue 5, item 8)
 METRIC_KEYS = (
     "cycles",
@@ -39,6 +63,16 @@ METRIC_KEYS = (
     "parse_errors",
     "reconnects",
     "log_records",
+    "stop_latency_ms",
+    "port_outages_ms",
+    "discarded_bytes",
+    "out_of_range_frames",
+    "safety_hold",
+    "safety_holds",
+    "acks",
+    "driver_restarts",
+    "log_lost",
+    "camera_reopens",
 )
 # what `--overwrite` removes from --out: only what this command writes there
 _OUTPUTS = ("log", "checkpoints", "fake", "metrics.json", "config.toml", "demo")
@@ -78,7 +112,7 @@ def parse_config(text: str, path: str | pathlib.Path = "<config>") -> RobotRunCo
 
     from curio.agents import surprise
     from curio.config import check_table
-    from curio.robot.loop import ROBOT_RANGES, RobotConfig
+    from curio.robot.loop import ROBOT_RANGES, RobotConfig, check_stop_limits
 
     try:
         data = tomllib.loads(text)
@@ -94,12 +128,7 @@ def parse_config(text: str, path: str | pathlib.Path = "<config>") -> RobotRunCo
         name: cls(**check_table(path, name, cls, data.get(name, {}), ranges[name]))
         for name, cls in sections.items()
     }
-    robot = built["robot"]
-    if robot.watchdog_poll >= robot.period:
-        raise ValueError(
-            f"{path}: robot.watchdog_poll = {robot.watchdog_poll} must be shorter than "
-            f"robot.period = {robot.period}"
-        )
+    check_stop_limits(built["robot"], path)
     return RobotRunConfig(**built)
 
 
@@ -206,6 +235,8 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _prepare_out(out: pathlib.Path, overwrite: bool) -> None:
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out} is a file, not a directory: choose a directory")
     used = [name for name in _OUTPUTS if (out / name).exists()]
     if used and not overwrite:
         raise ValueError(
@@ -245,6 +276,59 @@ def stop_latencies(events: list[dict], receipts: list[tuple]) -> list[float]:
     return out
 
 
+def cause_latencies(
+    events: list[dict],
+    receipts: list[tuple],
+    *,
+    outages: list[tuple[float, float]] = (),
+    holds: list[tuple[float, str]] = (),
+) -> dict[str, list[float]]:
+    """ms from each fault to the first zero Drive Direct the fake received after it, by cause.
+
+    Args:
+      events: the faults injected (`kind`, `t_start`), the fake's and the agent's own; each
+        kind in STOP_CAUSES is measured from its start (a disconnect is measured by `outages`).
+      receipts: the fake's (t, right mm/s, left mm/s) of every Drive Direct.
+      outages: (t lost, t back) of the port: `port_outage` is measured from the moment it was
+        back (nothing can reach the wheels before).
+      holds: the loop's (t, reason) holds: `exception`, `signal` and `overrun` (and `loop`, a
+        loop that stopped beating) are measured from the moment the loop or its watchdog saw
+        them.
+
+    Returns:
+      cause -> latencies in ms (inf for a fault no stop followed).
+    """
+    import bisect
+
+    zeros = sorted(t for t, right, left in receipts if right == 0 and left == 0)
+
+    def after(t0: float) -> float:
+        k = bisect.bisect_left(zeros, t0)
+        return (zeros[k] - t0) * 1e3 if k < len(zeros) else math.inf
+
+    out: dict[str, list[float]] = {}
+    for event in events:
+        cause = STOP_CAUSES.get(event.get("kind"))
+        if cause is not None and cause != "port_outage":
+            out.setdefault(cause, []).append(after(event["t_start"]))
+    for _, back in outages:
+        out.setdefault("port_outage", []).append(after(back))
+    for t, reason in holds:
+        if reason in ("exception", "signal", "overrun", "loop"):
+            out.setdefault(reason, []).append(after(t))
+    return out
+
+
+def _summary(values: list[float]) -> dict:
+    finite = [v for v in values if math.isfinite(v)]
+    return {
+        "count": len(values),
+        "never_stopped": len(values) - len(finite),
+        "p50": sorted(finite)[len(finite) // 2] if finite else None,
+        "max": max(finite) if finite else None,
+    }
+
+
 def run(
     *,
     port: str,
@@ -274,9 +358,6 @@ def run(
     Raises:
       ValueError: a bad argument, a used --out without overwrite, or a bad config.
     """
-    import json
-    import time
-
     err = err if err is not None else sys.stderr
     out = pathlib.Path(out)
     fake_port = port == "fake"
@@ -294,6 +375,62 @@ def run(
     config = load_config(config_path)
     config_text = config_path.read_text()
     _prepare_out(out, overwrite)
+    try:
+        return _run_prepared(
+            port=port,
+            model=model,
+            camera=camera,
+            duration=duration,
+            faults=faults,
+            out=out,
+            view=view,
+            teleop=teleop,
+            keys=keys,
+            err=err,
+            config=config,
+            config_text=config_text,
+            fake_port=fake_port,
+        )
+    except BaseException:
+        if not (out / "metrics.json").exists():
+            # a failed start (or one interrupted before its first cycle) leaves nothing that
+            # would block a retry: what it wrote goes (a run that had cycles keeps its log)
+            _clean_failed(out)
+        raise
+
+
+def _clean_failed(out: pathlib.Path) -> None:
+    log_dir = out / "log"
+    has_records = log_dir.is_dir() and any(log_dir.glob("chunk_*.bin"))
+    if has_records:
+        return
+    for name in _OUTPUTS:
+        path = out / name
+        if path.is_dir():
+            shutil.rmtree(path, ignore_errors=True)
+        elif path.exists():
+            path.unlink()
+
+
+def _run_prepared(
+    *,
+    port,
+    model,
+    camera,
+    duration,
+    faults,
+    out,
+    view,
+    teleop,
+    keys,
+    err,
+    config,
+    config_text,
+    fake_port,
+) -> int:
+    import json
+    import time
+
     (out / "config.toml").write_text(config_text)
 
     import jax
@@ -304,7 +441,7 @@ def run(
     from curio.agents.surprise import SIGNALS, SurpriseAgent
     from curio.robot import oi
     from curio.robot.camera import Camera
-    from curio.robot.link import Link
+    from curio.robot.driver import DriverLink
     from curio.robot.loop import Loop, make_step
     from curio.robot.view import View
 
@@ -344,7 +481,16 @@ def run(
         else:
             cam = Camera(camera, size=size)
         cam.start()
-        link = Link(port, the_model, stream_ids)
+        # the driver process owns the port and stops the wheels when commands stop coming
+        link = DriverLink(
+            port,
+            the_model,
+            stream_ids,
+            latch_s=rc.latch_s,
+            stale_s=rc.watchdog_cycles * rc.period,
+            poll_s=rc.watchdog_poll,
+            restop_s=rc.restop_interval,
+        )
         link.open()
 
         key = jax.random.PRNGKey(rc.seed)
@@ -441,14 +587,17 @@ def run(
             )
             teleop_shell.start_keys(loop, keys)
         injector = _Injector(handle, plan)
+        acker = _Acker(link, err, keys_from_terminal=view and sys.stdin.isatty())
         try:
             injector.start()
+            acker.start()
             loop.run(duration)
         except Exception as exc:  # the loop has stopped the wheels, logged and checkpointed
             print(f"\ncurio robot: stopped on an error: {type(exc).__name__}: {exc}", file=err)
             code = 1
         finally:
             injector.close()
+            acker.close()
             if view:
                 live.close()
             if teleop:
@@ -466,10 +615,16 @@ def run(
                 events, receipts = handle.events(), handle.drive_receipts()
             finally:
                 handle.close()
+        if plan:
+            events = sorted(events + injector.events, key=lambda e: e["t_start"])
 
     stats = link.stats()
     logged = log.read(out / "log")
     latencies = stop_latencies(events, receipts)
+    holds = list(loop.watchdog.stops)
+    if loop.watchdog.signal_t is not None:
+        holds = [(t, r) for t, r in holds if r != "signal"] + [(loop.watchdog.signal_t, "signal")]
+    by_cause = cause_latencies(events, receipts, outages=link.outages, holds=holds)
     kinds: dict[str, int] = {}
     for event in events:
         kinds[event["kind"]] = kinds.get(event["kind"], 0) + 1
@@ -480,6 +635,18 @@ def run(
         "parse_errors": stats.parse_errors,
         "reconnects": stats.reconnects,
         "log_records": len(logged),
+        "stop_latency_ms": (
+            {cause: _summary(v) for cause, v in sorted(by_cause.items())} if handle else None
+        ),
+        "port_outages_ms": [round((b - a) * 1e3, 1) for a, b in link.outages],
+        "discarded_bytes": stats.discarded_bytes,
+        "out_of_range_frames": stats.out_of_range,
+        "safety_hold": link.safety_hold,
+        "safety_holds": loop.safety_holds,
+        "acks": acker.acks,
+        "driver_restarts": link.restarts,
+        "log_lost": _log_lost(logged, loop.writer),
+        "camera_reopens": getattr(cam, "reopens", 0),
     }
     if metrics["max_stop_latency_ms"] == math.inf:
         metrics["max_stop_latency_ms"] = None  # a stall that no stop followed: see the log
@@ -522,6 +689,7 @@ class _Injector:
         import threading
 
         self.handle, self.plan = handle, sorted(plan, key=lambda f: f.at_s)
+        self.events: list[dict] = []  # the agent faults this process did to itself
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="curio-faults", daemon=True)
 
@@ -539,14 +707,97 @@ class _Injector:
             if self._stop.wait(max(0.0, self.t0 + spec.at_s - time.monotonic())):
                 return
             try:
-                self.handle.inject(spec.kind, duration_s=spec.duration_s, **spec.params)
+                if spec.kind in ("agent_hang", "agent_kill"):
+                    self._agent_fault(spec)
+                else:
+                    self.handle.inject(spec.kind, duration_s=spec.duration_s, **spec.params)
             except Exception as exc:  # a fault that cannot be injected must not stop the run
                 print(f"curio robot: could not inject {spec.kind}: {exc!r}", file=sys.stderr)
+
+    def _agent_fault(self, spec) -> None:
+        """What the fake cannot do: hang this process with the GIL held, or kill it."""
+        import ctypes
+        import os
+        import signal
+        import time
+
+        t = time.monotonic()
+        self.events.append({"kind": spec.kind, "t_start": t, "t_end": t + spec.duration_s})
+        if spec.kind == "agent_kill":
+            os.kill(os.getpid(), signal.SIGKILL)
+        # libc's usleep through ctypes.PyDLL, which keeps the GIL for the whole call (CDLL
+        # would release it): no thread of this process runs, the watchdog's included
+        usleep = ctypes.PyDLL(None).usleep
+        usleep.argtypes = [ctypes.c_uint]
+        usleep(int(spec.duration_s * 1e6))
 
     def close(self) -> None:
         self._stop.set()
         if self._thread.is_alive():
             self._thread.join(timeout=2.0)
+
+
+class _Acker:
+    """The operator's acknowledgement of a safety hold: the key `r` on the terminal (when the
+    live view is on one), or SIGUSR1 (`kill -USR1 PID`, `systemctl kill -s USR1 curio-robot`).
+    Each ends the driver's hold after a cliff, a wheel drop or a drop to Passive."""
+
+    def __init__(self, link, err, *, keys_from_terminal: bool):
+        self.link, self.err = link, err
+        self.keys_from_terminal = keys_from_terminal
+        self.acks = 0
+        self._previous = None
+
+    def ack(self) -> None:
+        cause = self.link.safety_hold
+        if cause is None:
+            return
+        self.link.ack()
+        self.acks += 1
+        print(
+            f"\ncurio robot: the operator acknowledged the {cause} hold; re-arming", file=self.err
+        )
+
+    def start(self) -> None:
+        import signal
+        import threading
+
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGUSR1, lambda signum, frame: self._later())
+        if self.keys_from_terminal:
+            threading.Thread(target=self._keys, name="curio-ack-keys", daemon=True).start()
+
+    def _later(self) -> None:
+        import threading
+
+        # not in the handler itself: it may interrupt code that holds a lock ack needs
+        threading.Thread(target=self.ack, name="curio-ack", daemon=True).start()
+
+    def _keys(self) -> None:
+        from curio.agents import keyboard
+
+        for ch in keyboard.terminal_keys():
+            if ch == "r":
+                self.ack()
+
+    def close(self) -> None:
+        import signal
+
+        if self._previous is not None:
+            signal.signal(signal.SIGUSR1, self._previous)
+            self._previous = None
+
+
+def _log_lost(logged, writer) -> dict:
+    """What the log lost: records appended but not read back, chunks the disk refused, gaps."""
+    report = getattr(logged, "report", None)
+    return {
+        "appended": int(getattr(writer, "appended", 0)),
+        "read_back": len(logged),
+        "failed_chunks": int(getattr(writer, "failed_chunks", 0)),
+        "skipped_chunks": len(logged.skipped_chunks),
+        "gaps": [] if report is None else [list(g) for g in report.gaps],
+    }
 
 
 def _fmt(value) -> str:

@@ -37,9 +37,16 @@ ready, or `FakeHandle.inject(kind, ...)` now):
     payload     `kg` kilograms put on board (`CreateWorld.with_payload`), instantly
     cliff       the front cliff sensors (10, 11) read 1 for duration_s
     wheel_drop  both wheel drops (packet 7 bits 2, 3) read 1 for duration_s
+    camera_freeze  the camera gives no new frame for duration_s (the newest one ages)
+    camera_loss    the camera is gone for duration_s: no frames, and `FakeCamera.lost` is
+                true; when it is back `FakeCamera.reopens` counts it
+    agent_hang  the agent's process hangs in native code with the GIL held for duration_s
+    agent_kill  the agent's process is killed with SIGKILL
 
-The last two are not in `plan_faults("all")`: they end a run in Safe mode (the OI drops to
-Passive), which the loop must report rather than ride out.
+`agent_hang` and `agent_kill` are not the child's to do: `curio robot` (its fault injector)
+does them to its own process, and records them with the child's events. cliff and wheel_drop
+are not in `plan_faults("all")`: they end a run in Safe mode (the OI drops to Passive and the
+driver holds the wheels until the operator acknowledges), nor is agent_kill, which ends it.
 """
 
 from __future__ import annotations
@@ -62,6 +69,7 @@ import numpy as np
 from curio.robot import oi, types
 
 __all__ = [
+    "AGENT_KINDS",
     "FAULT_KINDS",
     "SAFETY_KINDS",
     "FakeCamera",
@@ -71,8 +79,19 @@ __all__ = [
     "spawn",
 ]
 
-FAULT_KINDS = ("noise", "checksum", "drop", "stall", "disconnect", "payload")
+FAULT_KINDS = (
+    "noise",
+    "checksum",
+    "drop",
+    "stall",
+    "disconnect",
+    "camera_freeze",
+    "camera_loss",
+    "agent_hang",
+    "payload",
+)
 SAFETY_KINDS = ("cliff", "wheel_drop")
+AGENT_KINDS = ("agent_hang", "agent_kill")  # done by the agent's process to itself
 # each kind's default duration, s, and its parameters with their defaults
 _DEFAULTS: dict[str, tuple[float, dict[str, Any]]] = {
     "noise": (0.3, {"burst": 24}),
@@ -83,6 +102,10 @@ _DEFAULTS: dict[str, tuple[float, dict[str, Any]]] = {
     "payload": (0.0, {"kg": 2.3}),
     "cliff": (0.2, {}),
     "wheel_drop": (0.2, {}),
+    "camera_freeze": (0.3, {}),
+    "camera_loss": (0.3, {}),
+    "agent_hang": (0.3, {}),
+    "agent_kill": (0.0, {}),
 }
 PERIOD_S = oi.SLOT_S  # a stream frame, and one step of the simulated body, every 15 ms
 CAMERA_FPS = 30.0  # the fake camera renders at most this often, and only while listened to
@@ -110,9 +133,7 @@ class FaultSpec:
 
     def __init__(self, kind: str, at_s: float, duration_s: float | None = None, **params):
         if kind not in _DEFAULTS:
-            raise ValueError(
-                f"unknown fault kind {kind!r}; allowed: {list(FAULT_KINDS + SAFETY_KINDS)}"
-            )
+            raise ValueError(f"unknown fault kind {kind!r}; allowed: {sorted(_DEFAULTS)}")
         default_duration, allowed = _DEFAULTS[kind]
         unknown = sorted(set(params) - set(allowed))
         if unknown:
@@ -163,9 +184,7 @@ def plan_faults(kinds: Sequence[str] | str, duration_s: float, seed: int = 0) ->
     kinds = list(kinds)
     for kind in kinds:
         if kind not in _DEFAULTS:
-            raise ValueError(
-                f"unknown fault kind {kind!r}; allowed: {list(FAULT_KINDS + SAFETY_KINDS)} or 'all'"
-            )
+            raise ValueError(f"unknown fault kind {kind!r}; allowed: {sorted(_DEFAULTS)} or 'all'")
     if not kinds:
         return []
     kinds = [k for k in kinds if k != "payload"] + [k for k in kinds if k == "payload"]
@@ -203,6 +222,17 @@ class FakeCamera:
         self._lock = np.ndarray((1,), np.int64, self._shm.buf, 32)
         self._image = np.ndarray(shape, np.uint8, self._shm.buf, _HEADER_BYTES)
         self._last: types.Frame | None = None
+        self.reopens = 0  # times the camera came back after a camera_loss
+        self._lost = False
+
+    @property
+    def lost(self) -> bool:
+        """Whether the camera is gone now (a camera_loss): the newest frame only ages."""
+        lost = self._shm is not None and bool(self._header[2])
+        if self._lost and not lost:
+            self.reopens += 1
+        self._lost = lost
+        return lost
 
     def start(self) -> FakeCamera:
         """Ask the child to render (at most 30 frames a second)."""
@@ -244,6 +274,7 @@ class _Records:
         self._file = os.fdopen(fd, "rb")
         self.lock = threading.Lock()
         self.receipts: list[tuple[float, int, int]] = []
+        self.modes: list[tuple[float, int]] = []
         self.events: dict[int, dict] = {}
         self.ready = threading.Event()
         self.t0: float | None = None
@@ -266,6 +297,8 @@ class _Records:
                         self.events[record[1]] = record[2]
                     elif kind == "event_end" and record[1] in self.events:
                         self.events[record[1]]["t_end"] = record[2]
+                    elif kind == "mode":
+                        self.modes.append((record[1], record[2]))
                     elif kind == "ready":
                         self.t0 = record[1]
                         self.ready.set()
@@ -350,6 +383,12 @@ class FakeHandle:
         """Every Drive Direct received so far: (t_monotonic, right_mm_s, left_mm_s)."""
         with self._records.lock:
             return list(self._records.receipts)
+
+    def modes(self) -> list[tuple[float, int]]:
+        """Every change of the OI's mode so far: (t_monotonic, mode), 0 off, 1 passive, 2 safe,
+        3 full."""
+        with self._records.lock:
+            return list(self._records.modes)
 
     def events(self) -> list[dict]:
         """Every fault injected so far: `kind`, `t_start`, `t_end` (monotonic s) and its params.
@@ -682,6 +721,12 @@ class _Fake:
             self.obey(command, now)
 
     def obey(self, command: bytes, now: float) -> None:
+        before = self.mode
+        self._obey(command, now)
+        if self.mode != before:
+            self.emit("mode", now, self.mode)
+
+    def _obey(self, command: bytes, now: float) -> None:
         op, data = command[0], command[1:]
         if op == oi.DRIVE_DIRECT:
             right = int.from_bytes(data[0:2], "big", signed=True)
@@ -793,6 +838,7 @@ class _Fake:
         self.encoders[1] += (distance_mm + half) / MM_PER_COUNT
         if self.mode == 2 and ("cliff" in self.active or "wheel_drop" in self.active):
             self.mode, self.wheels_mm_s = 1, (0, 0)  # Safe mode's reaction: stop, Passive
+            self.emit("mode", time.monotonic(), self.mode)
 
     def stream_frame(self) -> None:
         if not self.streaming or self.mode == 0 or self.master is None:
@@ -821,7 +867,16 @@ class _Fake:
         self.listening = listening
         if not (self.camera_on and listening) or now < self.next_render:
             return
-        self.next_render = max(self.next_render + 1.0 / CAMERA_FPS, now)
+        # a deadline clock (after falling behind, re-anchored at now): at most CAMERA_FPS
+        late = now - self.next_render
+        self.next_render = (
+            self.next_render + 1.0 / CAMERA_FPS
+            if late < 1.0 / CAMERA_FPS
+            else now + 1.0 / CAMERA_FPS
+        )
+        self.header[2] = float("camera_loss" in self.active)
+        if "camera_freeze" in self.active or "camera_loss" in self.active:
+            return  # no new frame: the newest one ages
         image = np.asarray(self._device_get(self._render(self.ps.pose)))
         self.lock[0] += 1  # odd: being written
         self.image[...] = image

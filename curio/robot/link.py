@@ -48,6 +48,15 @@ class Link:
       stream_ids: the packets to stream (default `model.stream_ids`), checked against the
         model and the 15 ms budget at its baud rate.
       backoff: (first, most) seconds between attempts to reopen the port; doubling.
+      on_frame: optional `fn(SensorFrame)`, called on the reader thread with every frame as
+        parsed (distance and angle per frame, not summed): the driver forwards frames with it.
+        It must not block.
+
+    Attributes:
+      arm: whether the handshake after a reconnect puts the OI in Safe (True) or leaves it in
+        Passive (False: the driver clears it while a cliff, wheel drop or drop to Passive waits
+        for the operator, so that a reconnect re-arms nothing).
+      outages: (t lost, t back) of every time the port was down and came back, monotonic s.
 
     Raises:
       ValueError: a packet the model does not have, or a stream frame over the 15 ms budget.
@@ -60,6 +69,7 @@ class Link:
         stream_ids: Sequence[int] | None = None,
         *,
         backoff: tuple[float, float] = (0.05, 1.0),
+        on_frame=None,
     ):
         if not isinstance(model, oi.Model):
             raise ValueError(f"model must be an oi.Model (oi.MODELS[name]), got {model!r}")
@@ -74,7 +84,13 @@ class Link:
         self.model = model
         self.stream_ids = ids
         self.backoff = (float(first), float(most))
-        self._parser = oi.StreamParser(ids)
+        self._parser = oi.StreamParser(ids, oi.VALID_RANGES[model.name])
+        self.on_frame = on_frame
+        self.arm = True
+        self.outages: list[tuple[float, float]] = []
+        self.in_handshake = False
+        self.handshakes = 0
+        self._t_lost: float | None = None
         self._serial = None
         self._write_lock = threading.Lock()  # every write, whole, one at a time
         self._state = threading.Lock()  # the newest frame and the counters
@@ -132,11 +148,25 @@ class Link:
         return ser
 
     def _handshake(self) -> None:
-        """Start (Passive), Safe, Stream: what a Create needs after power-up or a reconnect."""
+        """Start (Passive), Safe, a stop, Stream: what a Create needs after power-up or a
+        reconnect. Without `arm`, Start, a stop and Stream: the OI stays in Passive.
+
+        `handshakes` counts those finished, and `in_handshake` says one is under way: the
+        Passive that Start puts the OI in is no drop to Passive."""
+        self.in_handshake = True
+        try:
+            self._handshake_commands()
+        finally:
+            self.in_handshake = False
+            self.handshakes += 1
+
+    def _handshake_commands(self) -> None:
         self.write(oi.start())
         time.sleep(MODE_DELAY_S)
-        self.write(oi.safe())
-        time.sleep(MODE_DELAY_S)
+        if self.arm:
+            self.write(oi.safe())
+            time.sleep(MODE_DELAY_S)
+        self.write(oi.drive_direct(0, 0))  # whatever was commanded before the outage is void
         self.write(oi.stream(self.stream_ids))
 
     def open(self) -> Link:
@@ -180,6 +210,9 @@ class Link:
                     self._serial = ser
                 with self._state:
                     self._reconnects += 1
+                    t_lost, self._t_lost = self._t_lost, None
+                    if t_lost is not None:
+                        self.outages.append((t_lost, time.monotonic()))
                 self._handshake()
                 continue
             try:
@@ -192,6 +225,7 @@ class Link:
                 continue
             now = time.monotonic()
             frames = self._parser.feed(data)
+            parsed = []
             with self._state:
                 self._bytes_in += len(data)
                 for values in frames:
@@ -199,11 +233,24 @@ class Link:
                         if i in values:
                             self._odometry[i] += values[i]
                     self._latest = types.SensorFrame(values=values, t=now, seq=self._seq)
+                    parsed.append(self._latest)
                     self._seq += 1
                 if frames:
                     self._new_frame.notify_all()
+            if self.on_frame is not None:  # outside the lock: it may take locks of its own
+                for frame in parsed:
+                    try:
+                        self.on_frame(frame)
+                    except Exception:  # the reader must outlive what it feeds
+                        pass
+
+    def _lost(self) -> None:
+        with self._state:
+            if self._t_lost is None:
+                self._t_lost = time.monotonic()
 
     def _drop_port(self, ser) -> None:
+        self._lost()
         with self._write_lock:
             if self._serial is ser:
                 self._serial = None
@@ -260,6 +307,7 @@ class Link:
                 ser.write(bytes(data))
             except Exception:
                 self._dropped_writes += 1
+                self._lost()
                 self._serial = None  # the reader reopens it
                 with contextlib.suppress(Exception):
                     ser.close()
@@ -291,11 +339,13 @@ class Link:
         with self._state:
             return types.LinkStats(
                 frames=self._parser.frames,
-                parse_errors=self._parser.bad_frames + self._parser.skipped_bytes,
+                parse_errors=self._parser.rejected_frames,
                 reconnects=self._reconnects,
                 bytes_in=self._bytes_in,
                 bytes_out=self._bytes_out,
                 connected=self._serial is not None and not self._closed,
+                discarded_bytes=self._parser.skipped_bytes,
+                out_of_range=self._parser.out_of_range,
             )
 
     @property
@@ -303,8 +353,12 @@ class Link:
         """The stream parser (its `bad_frames` and `skipped_bytes` apart)."""
         return self._parser
 
-    def close(self) -> None:
+    def close(self, *, stop_oi: bool = True) -> None:
         """Stop the wheels, pause the stream, Passive (Start), Stop 173 on a Create 2, close.
+
+        Args:
+          stop_oi: send Stop 173 on a Create 2 (False leaves its OI in Passive: the driver's
+            exit when its agent is gone, so the robot can be read and charged).
 
         Idempotent; never raises.
         """
@@ -314,7 +368,7 @@ class Link:
             self.stop_wheels()
             self.write(oi.pause_resume_stream(False))
             self.write(oi.passive())
-            if self.model.name == "create2":
+            if stop_oi and self.model.name == "create2":
                 self.write(oi.stop(self.model))
         self._closing.set()
         if self._reader is not None:

@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+import os
 import queue
 import signal
 import sys
@@ -74,7 +75,10 @@ class RobotConfig:
       checkpoint_keep: how many checkpoints to keep.
       startup_timeout_s: how long to wait for the first sensor and camera frames.
       camera_stale_s: a camera frame older than this stops the wheels, s (a webcam gives a
-        frame every 33 ms; 1 s is 30 missed frames).
+        frame every 33 ms: the default is two of its frame periods, so one late frame holds
+        nothing and a frozen or dead camera holds the wheels within about 70 ms).
+      latch_s: the driver process stops the wheels when no command has come from the agent
+        within this long, s (90 ms: three cycles), whatever the agent's process is doing.
       image_height, image_width: the camera frames handed to the agent (seed A: 120 × 160).
       seed: the run's key: the agent's pixels and its behaviours' draws.
     """
@@ -89,29 +93,56 @@ class RobotConfig:
     checkpoint_every_s: float = 300.0
     checkpoint_keep: int = 2
     startup_timeout_s: float = 20.0
-    camera_stale_s: float = 1.0
+    camera_stale_s: float = 0.067
+    latch_s: float = 0.09
     image_height: int = 120
     image_width: int = 160
     seed: int = 0
 
 
-# allowed ranges of the [robot] numbers (low, high), None for no bound
+# allowed ranges of the [robot] numbers (low, high), None for no bound. The ones that decide how
+# long the wheels may go on after a fault are safety limits that no config can lift: every stop
+# comes within STOP_LIMIT_S (the products watchdog_cycles·period and overrun_limit·period are
+# checked too, by `check_stop_limits`), and the defaults within about 100 ms.
+STOP_LIMIT_S = 0.5  # the longest any fault may drive on before its stop is sent: far under 1 s
 ROBOT_RANGES: dict[str, tuple] = {
-    "period": (0.005, 0.5),
-    "watchdog_cycles": (1, 100),
-    "overrun_limit": (1, 10_000),
-    "watchdog_poll": (0.0005, 0.05),
-    "restop_interval": (0.01, 10.0),
+    "period": (0.005, 0.1),
+    "watchdog_cycles": (1, 10),
+    "overrun_limit": (1, 10),
+    "watchdog_poll": (0.0005, 0.01),
+    "restop_interval": (0.01, 0.25),
+    "latch_s": (0.02, STOP_LIMIT_S),
     "curious_after_s": (0.0, None),
     "log_chunk_records": (1, 100_000),
     "checkpoint_every_s": (0.0, None),
     "checkpoint_keep": (1, 1000),
     "startup_timeout_s": (0.1, 600.0),
-    "camera_stale_s": (0.05, 600.0),
+    "camera_stale_s": (0.02, STOP_LIMIT_S),
     "image_height": (1, 4096),
     "image_width": (1, 4096),
     "seed": (0, 2**31 - 1),
 }
+
+
+def check_stop_limits(config: RobotConfig, path="<config>") -> None:
+    """Refuse a [robot] table under which a fault could drive on for more than STOP_LIMIT_S.
+
+    Raises:
+      ValueError: naming the file, the keys and the limit.
+    """
+    for key in ("watchdog_cycles", "overrun_limit"):
+        value = getattr(config, key)
+        if value * config.period > STOP_LIMIT_S + 1e-9:
+            raise ValueError(
+                f"{path}: robot.{key} = {value} at robot.period = {config.period} lets the "
+                f"wheels drive on for {value * config.period:.3f} s after a fault; "
+                f"robot.{key} · robot.period must be at most {STOP_LIMIT_S} s (a safety limit)"
+            )
+    if config.watchdog_poll >= config.period:
+        raise ValueError(
+            f"{path}: robot.watchdog_poll = {config.watchdog_poll} must be shorter than "
+            f"robot.period = {config.period}"
+        )
 
 
 class Schedule:
@@ -167,7 +198,7 @@ class Schedule:
 
 
 # s between the watchdog's looks at the camera: its limit is a second, and a look may copy a frame
-_CAMERA_LOOK = 0.05
+_CAMERA_LOOK = 0.01
 
 
 class Watchdog:
@@ -219,6 +250,7 @@ class Watchdog:
         self.stale_stops = 0
         self.stops: list[tuple[float, str]] = []  # (time, reason) of every hold that stopped
         self.signalled: int | None = None  # the signal received, set from a handler
+        self.signal_t: float | None = None  # when it was received
         self._beat: float | None = None
         self._last_stop = -np.inf
         self._stop_thread = threading.Event()
@@ -255,8 +287,9 @@ class Watchdog:
         with self.lock:
             if self.reasons:
                 return False
-            self.link.drive(left, right)
-            return True
+            # a link that knows its command will not reach the wheels says so (False): the
+            # driver's holds, a port that is down
+            return self.link.drive(left, right) is not False
 
     def check(self, now: float | None = None) -> None:
         """One look at the sensor and camera data's age, the loop's heartbeat and the signal
@@ -470,6 +503,8 @@ class Loop:
         self._ckpt_last = -1
         self._mode: str | None = None
         self._warm = False
+        self._safety: str | None = None
+        self.safety_holds: list[dict] = []  # {cause, cycle, t} of each safety hold the driver began
 
     # --- what other threads may call -----------------------------------------------------
 
@@ -495,7 +530,11 @@ class Loop:
             "overruns": self.summary.overruns,
             "parse_errors": stats.parse_errors,
             "reconnects": stats.reconnects,
-            "holding": sorted(self.watchdog.reasons),
+            "holding": sorted(
+                set(self.watchdog.reasons)
+                | {f"driver:{h}" for h in getattr(self.link, "holding", ()) if h != "latch"}
+            ),
+            "safety_hold": getattr(self.link, "safety_hold", None),
         }
 
     # --- the cycle ----------------------------------------------------------------------
@@ -560,6 +599,7 @@ class Loop:
             def on_signal(signum, frame):
                 # only flags here: the watchdog thread stops the wheels within a poll, and
                 # this handler can never wait on a lock the interrupted code holds
+                self.watchdog.signal_t = self.clock()
                 self.watchdog.signalled = signum
                 self._stop.set()
 
@@ -649,6 +689,20 @@ class Loop:
                 file=self.err,
             )
         self._mode = mode
+        hold = getattr(self.link, "safety_hold", None)
+        if hold is not None and hold != self._safety:
+            self.safety_holds.append({"cause": hold, "cycle": self.cycle, "t": start})
+            print(
+                f"\ncurio robot: cycle {self.cycle}: the wheels are held after a {hold}; nothing "
+                "drives until the operator acknowledges (the key r in the live view, or "
+                f"kill -USR1 {os.getpid()})",
+                file=self.err,
+            )
+        elif hold is None and self._safety is not None:
+            print(
+                f"\ncurio robot: cycle {self.cycle}: the {self._safety} hold ended", file=self.err
+            )
+        self._safety = hold
         record: dict[str, Any] = {
             "cycle": np.int64(self.cycle),
             "t": np.float64(start),
@@ -669,6 +723,7 @@ class Loop:
         record["wheel_drop"] = np.bool_(safety["wheel_drop"])
         record["cliff"] = np.bool_(safety["cliff"])
         record["passive_drop"] = np.bool_(dropped)
+        record["safety_hold"] = np.bool_(hold is not None)
         for name, value in info._asdict().items():
             if isinstance(value, dict):
                 for k, v in value.items():

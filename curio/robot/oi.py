@@ -46,6 +46,7 @@ __all__ = [
     "OI_MODES",
     "PACKETS",
     "SLOT_S",
+    "VALID_RANGES",
     "Model",
     "Packet",
     "StreamParser",
@@ -58,6 +59,7 @@ __all__ = [
     "frame_bytes",
     "full",
     "observation",
+    "out_of_range",
     "packet",
     "passive",
     "pause_resume_stream",
@@ -225,6 +227,54 @@ _BY_MODEL = {
 # every id either model has; an id both have keeps its size and signedness on both (a test
 # checks), so frames can be built and parsed without naming the model
 PACKETS: dict[int, Packet] = {**_BY_MODEL["create1"], **_BY_MODEL["create2"]}
+
+
+# The documented range of each packet's value, per model (Create OI and Create 2 OI, "Sensor
+# Packets", each packet's "Range"), where it is narrower than what the bytes can carry. A frame
+# whose 8-bit checksum passes by chance (one in 256 corrupted frames) almost always carries a value
+# outside these: the parser rejects it (`StreamParser(ranges=...)`). Packets not listed here (the
+# odometry 19, 20, the current 23, the radius 40, the encoders 43, 44, the motor currents) use
+# every value their bytes can carry.
+_RANGES_COMMON = {
+    8: (0, 1), 9: (0, 1), 10: (0, 1), 11: (0, 1), 12: (0, 1), 13: (0, 1),
+    14: (0, 31), 17: (0, 255), 21: (0, 5), 22: (0, 65535), 24: (-128, 127),
+    25: (0, 65535), 26: (0, 65535), 28: (0, 4095), 29: (0, 4095), 30: (0, 4095),
+    31: (0, 4095), 34: (0, 3), 35: (0, 3), 37: (0, 1), 39: (-500, 500), 41: (-500, 500),
+    42: (-500, 500),
+}  # fmt: skip
+VALID_RANGES: dict[str, dict[int, tuple[int, int]]] = {
+    # Create: packet 7 has the caster drop (bit 4), buttons are Play and Advance (bits 0, 2)
+    "create1": {
+        **_RANGES_COMMON,
+        7: (0, 31), 15: (0, 0), 16: (0, 0), 18: (0, 5), 27: (0, 4095), 32: (0, 31),
+        33: (0, 1023), 36: (0, 15), 38: (0, 43),
+    },
+    # Create 2: no caster drop; eight buttons; wall signal 0–1023; songs 0–4; 108 packets
+    "create2": {
+        **_RANGES_COMMON,
+        7: (0, 15), 18: (0, 255), 27: (0, 1023), 36: (0, 4), 38: (0, 108), 45: (0, 127),
+        46: (0, 4095), 47: (0, 4095), 48: (0, 4095), 49: (0, 4095), 50: (0, 4095),
+        51: (0, 4095), 58: (0, 3),
+    },
+}  # fmt: skip
+
+
+def out_of_range(values: Mapping[int, int], model: Model | str) -> list[tuple[int, int, tuple]]:
+    """(packet id, value, (low, high)) of every value outside its documented range on `model`.
+
+    Example:
+      >>> out_of_range({35: 2, 41: 200}, "create2")
+      []
+      >>> out_of_range({35: 9, 41: 200}, "create2")
+      [(35, 9, (0, 3))]
+    """
+    table = VALID_RANGES[_model(model).name]
+    bad = []
+    for i, v in values.items():
+        r = table.get(i)
+        if r is not None and not r[0] <= v <= r[1]:
+            bad.append((i, v, r))
+    return bad
 
 
 @dataclasses.dataclass(frozen=True)
@@ -582,12 +632,29 @@ class StreamParser:
       ids: the requested packet ids, in stream order.
       frame_size: bytes in one frame.
       frames: valid frames returned so far.
-      bad_frames: candidates rejected (wrong length byte, packet id or checksum).
+      bad_frames: candidates rejected (wrong length byte, packet id, checksum, or a value
+        outside its documented range).
+      rejected_frames: bad frames counted once each: candidates that start inside the span of
+        one rejected before them (a 19 in its payload) are not counted again. The link's
+        `parse_errors`.
+      out_of_range: of the candidates, the checksum-valid frames rejected for a value out of range.
       skipped_bytes: bytes dropped outside valid frames (noise, and rejected candidates' bytes).
+
+    Args:
+      packet_ids: the streamed packets, in stream order.
+      ranges: optional packet id -> (low, high), e.g. `VALID_RANGES[model.name]`: a frame whose
+        checksum passes but holds a value outside its range is rejected like a bad checksum
+        (an 8-bit sum lets one corrupted frame in 256 through).
     """
 
-    def __init__(self, packet_ids: Sequence[int]):
+    def __init__(
+        self, packet_ids: Sequence[int], ranges: Mapping[int, tuple[int, int]] | None = None
+    ):
         self._packets = _packets(packet_ids, "StreamParser")
+        self._ranges = tuple(
+            (p.id, *ranges[p.id]) for p in self._packets if ranges and p.id in ranges
+        )
+        self.out_of_range = 0
         self.ids = tuple(p.id for p in self._packets)
         self.frame_size = frame_bytes(self.ids)
         self._length = self.frame_size - 3
@@ -602,12 +669,15 @@ class StreamParser:
         self._buffer = bytearray()
         self.frames = 0
         self.bad_frames = 0
+        self.rejected_frames = 0
+        self._reject_end = 0  # where the last rejected candidate's span ends, in the buffer
         self.skipped_bytes = 0
 
     def reset(self) -> None:
         """Forget buffered bytes (after a reconnect); the counters stay."""
         self.skipped_bytes += len(self._buffer)
         self._buffer.clear()
+        self._reject_end = 0
 
     @property
     def pending(self) -> int:
@@ -627,6 +697,10 @@ class StreamParser:
             values[p.id] = int.from_bytes(buf[start : start + p.size], "big", signed=p.signed)
         if sum(buf[i:end]) & 0xFF:
             return None
+        for id_, low, high in self._ranges:
+            if not low <= values[id_] <= high:
+                self.out_of_range += 1
+                return None
         return values
 
     def _ids_so_far_ok(self, buf, i: int, n: int) -> bool:
@@ -651,6 +725,15 @@ class StreamParser:
         buf = self._buffer
         out: list[dict[int, int]] = []
         i, n, size = 0, len(buf), self.frame_size
+
+        def reject(at: int) -> None:
+            # a candidate inside the span of one rejected before it is the same bad frame
+            self.bad_frames += 1
+            self.skipped_bytes += 1
+            if at >= self._reject_end:
+                self.rejected_frames += 1
+                self._reject_end = at + size
+
         while True:
             j = buf.find(HEADER, i)
             if j < 0:
@@ -660,27 +743,25 @@ class StreamParser:
             self.skipped_bytes += j - i
             i = j
             if n - i >= 2 and buf[i + 1] != self._length:
-                self.bad_frames += 1  # a wrong length byte: fail early, no need to wait
-                self.skipped_bytes += 1
+                reject(i)  # a wrong length byte: fail early, no need to wait
                 i += 1
                 continue
             if n - i < size:
                 if self._ids_so_far_ok(buf, i, n):
                     break  # maybe a frame: wait for the rest of it
-                self.bad_frames += 1  # a wrong packet id already: no need to wait either
-                self.skipped_bytes += 1
+                reject(i)  # a wrong packet id already: no need to wait either
                 i += 1
                 continue
             values = self._parse_at(buf, i)
             if values is None:
-                self.bad_frames += 1
-                self.skipped_bytes += 1
+                reject(i)
                 i += 1
                 continue
             out.append(values)
             self.frames += 1
             i += size
         del buf[:i]
+        self._reject_end = max(0, self._reject_end - i)
         return out
 
 

@@ -42,11 +42,13 @@ class LinkStats(NamedTuple):
 
     Attributes:
       frames: checksum-valid frames parsed.
-      parse_errors: bad frames (a wrong length byte, checksum or packet id) and bytes skipped
-        while resynchronising, counted as the parser counts them.
+      parse_errors: bad frames (a wrong length byte, packet id, checksum, or a value outside
+        its documented range), each counted once.
       reconnects: times the port was reopened after a disconnect.
       bytes_in: bytes read; bytes_out: bytes written.
       connected: whether the port is open now.
+      discarded_bytes: bytes dropped while resynchronising (noise, bad frames' bytes).
+      out_of_range: checksum-valid frames rejected for a value outside its range.
     """
 
     frames: int
@@ -55,3 +57,5 @@ class LinkStats(NamedTuple):
     bytes_in: int
     bytes_out: int
     connected: bool
+    discarded_bytes: int = 0
+    out_of_range: int = 0

@@ -62,6 +62,8 @@ def format_line(snap: dict[str, Any], gvf_names: Sequence[str], policy_names: Se
     )
     if snap.get("holding"):  # first, so that a narrow terminal never cuts it off
         parts.insert(0, "WHEELS HELD: " + ", ".join(snap["holding"]))
+    if snap.get("safety_hold"):
+        parts.insert(0, f"SAFETY HOLD ({snap['safety_hold']}): press r to re-arm")
     return " | ".join(parts)
 
 

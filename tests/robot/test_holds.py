@@ -10,7 +10,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from curio.agents.surprise import SurpriseAgent
-from curio.robot import cli, log, oi
+from curio import log
+from curio.robot import cli, oi
 from curio.robot.loop import RobotConfig, Watchdog
 from curio.robot.types import Frame, SensorFrame
 from tests.robot.test_loop import ClockLink, make_loop
