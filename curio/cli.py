@@ -79,6 +79,16 @@ def build_parser() -> argparse.ArgumentParser:
     surprise.add_argument("--overwrite", action="store_true", help="replace a run already in --out")
     surprise.set_defaults(run=_surprise)
 
+    logs = sub.add_parser(
+        "log",
+        help="check a robot log for what it lost, or move its bad chunks aside",
+        description="check: report gaps, duplicate, foreign and damaged chunks by cycle range "
+        "(exit 1 if any). repair: move the chunks a read skips into DIR/quarantine/.",
+    )
+    logs.add_argument("action", choices=("check", "repair"))
+    logs.add_argument("dir", help="a log directory (`curio robot --out OUT` writes OUT/log)")
+    logs.set_defaults(run=_log)
+
     # sub-commands defined beside the code they run; each module imports only argparse at the top
     for module in _SUBCOMMAND_MODULES:
         importlib.import_module(module).add_parser(sub)
@@ -91,6 +101,24 @@ _SUBCOMMAND_MODULES = (
     "curio.robot.cli",
     "curio.experiments.replay_cli",
 )
+
+
+def _log(args: argparse.Namespace) -> int:
+    from curio import log
+
+    try:
+        if args.action == "repair":
+            moved = log.repair(args.dir)
+            print(f"curio log: moved {len(moved)} chunk(s) to {args.dir}/quarantine/")
+            for name in moved:
+                print(f"  {name}")
+        report = log.check(args.dir)
+    except ValueError as err:
+        print(f"curio log: {err}", file=sys.stderr)
+        return 2
+    for line in report.lines():
+        print(f"curio log: {line}")
+    return 0 if report.ok or args.action == "repair" else 1
 
 
 def _positive_int(text: str) -> int:

@@ -4,10 +4,20 @@ A log is a directory:
 
 - `meta.json`: what the run was (model, dt, GVF names, the config's TOML text ...), written
   once, atomically, before the first record.
-- `chunk_000000.bin`, `chunk_000001.bin`, ...: each a run of consecutive records. A writer
-  thread collects `chunk_records` records, writes them to `.chunk_XXXXXX.tmp`, fsyncs the file,
-  renames it to its final name and fsyncs the directory. A chunk is never opened again once
-  renamed, so nothing that happens later (a power cut, SIGKILL, a full disk) can touch it.
+- `chunk_000000000000.bin`, `chunk_000000000001.bin`, ...: each a run of consecutive records,
+  named by a 12-digit index (10¹² chunks: 950 years of one-record chunks at 30 ms; the reader
+  also reads the 6-digit names of older logs, and orders chunks by their index, not by name).
+  A writer thread collects `chunk_records` records, writes them to `.chunk_….tmp`, fsyncs the
+  file, renames it to its final name and fsyncs the directory. A chunk is never opened again
+  once renamed, so nothing that happens later (a power cut, SIGKILL, a full disk) can touch it.
+
+Each chunk's header carries the run's id (`meta.json`'s `run_id`, new for every Writer) and the
+index of its first record (the cycle, in the robot's logs). `read` checks both against what the
+chunks before it say: a chunk of another run (copied in) is foreign, a chunk that starts before
+the next expected record is a duplicate, a chunk that starts after it leaves a gap. Each is
+reported by record range in `Log.report`, never merged, and never aborts the read of the rest.
+`check(DIR)` gives that report without loading the records; `repair(DIR)` moves bad chunks
+aside into `DIR/quarantine/`.
 
 Each chunk file is
 
@@ -39,12 +49,14 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["DEFAULT_CHUNK_RECORDS", "Log", "Writer", "read"]
+__all__ = ["DEFAULT_CHUNK_RECORDS", "Log", "LogReport", "Writer", "check", "read", "repair"]
 
 MAGIC = b"CURIOLOG"
-VERSION = 1
+VERSION = 2  # 2: the header names the run (`run`); version 1 chunks are read too
+_VERSIONS = (1, 2)
 DEFAULT_CHUNK_RECORDS = 32  # 0.96 s of 30 ms cycles: at most about a second lost to a power cut
-_CHUNK = re.compile(r"^chunk_(\d{6})\.bin$")
+_CHUNK = re.compile(r"^chunk_(\d{6,})\.bin$")
+_DIGITS = 12
 _PREFIX = struct.Struct("<8sII")  # magic, version, header length
 _CRC = struct.Struct("<I")
 
@@ -87,12 +99,13 @@ def write_json(directory: str | pathlib.Path, name: str, obj: Any) -> None:
     _write_atomic(pathlib.Path(directory) / name, text.encode())
 
 
-def encode_chunk(columns: dict[str, np.ndarray], first: int) -> bytes:
+def encode_chunk(columns: dict[str, np.ndarray], first: int, run: str | None = None) -> bytes:
     """The bytes of one chunk file holding `columns` (each [n, ...], the same n).
 
     Args:
       columns: field name -> array whose first axis is the record.
       first: the index (over the whole log) of the chunk's first record.
+      run: the run's id (`meta.json`'s `run_id`), checked by the reader.
 
     Returns:
       The file's bytes, CRC32 last.
@@ -107,15 +120,17 @@ def encode_chunk(columns: dict[str, np.ndarray], first: int) -> bytes:
         fields.append([name, value.dtype.str, list(value.shape[1:])])
         parts.append(value.tobytes())
     payload = b"".join(parts)
-    header = json.dumps(
-        {"records": n, "first": first, "fields": fields, "payload": len(payload)}
-    ).encode()
+    head = {"records": n, "first": first, "fields": fields, "payload": len(payload)}
+    if run is not None:
+        head["run"] = run
+    header = json.dumps(head).encode()
     body = _PREFIX.pack(MAGIC, VERSION, len(header)) + header + payload
     return body + _CRC.pack(zlib.crc32(body))
 
 
-def decode_chunk(data: bytes) -> tuple[dict[str, np.ndarray], int]:
-    """The columns and the first record index of a chunk file's bytes.
+def decode_chunk(data: bytes, *, with_run: bool = False):
+    """The columns and the first record index of a chunk file's bytes (and the run's id, None
+    in a version 1 chunk, with `with_run`).
 
     Raises:
       ValueError: saying what is wrong (magic, version, header, length, CRC).
@@ -125,8 +140,8 @@ def decode_chunk(data: bytes) -> tuple[dict[str, np.ndarray], int]:
     magic, version, header_len = _PREFIX.unpack_from(data)
     if magic != MAGIC:
         raise ValueError(f"not a curio log chunk (magic {magic!r})")
-    if version != VERSION:
-        raise ValueError(f"chunk version {version}; this reader knows {VERSION}")
+    if version not in _VERSIONS:
+        raise ValueError(f"chunk version {version}; this reader knows {list(_VERSIONS)}")
     (crc,) = _CRC.unpack_from(data, len(data) - _CRC.size)
     if zlib.crc32(data[: -_CRC.size]) != crc:
         raise ValueError("CRC32 mismatch (a truncated or corrupted chunk)")
@@ -134,6 +149,7 @@ def decode_chunk(data: bytes) -> tuple[dict[str, np.ndarray], int]:
     try:
         header = json.loads(data[start : start + header_len])
         n, first, fields = int(header["records"]), int(header["first"]), header["fields"]
+        run = header.get("run")
         payload = data[start + header_len : -_CRC.size]
         if len(payload) != header["payload"]:
             raise ValueError(
@@ -152,7 +168,43 @@ def decode_chunk(data: bytes) -> tuple[dict[str, np.ndarray], int]:
             raise ValueError(f"{len(payload) - offset} payload bytes belong to no field")
     except (KeyError, TypeError, json.JSONDecodeError) as err:
         raise ValueError(f"unreadable chunk header: {err}") from err
-    return columns, first
+    return (columns, first, run) if with_run else (columns, first)
+
+
+@dataclasses.dataclass(frozen=True)
+class LogReport:
+    """What a log lost or holds that is not its own, by record range (records are cycles in the
+    robot's logs; ranges are [first, end), end excluded).
+
+    Attributes:
+      gaps: (first missing, next present) of every range of records no chunk holds: lost to a
+        chunk that failed its checks, was deleted, or that the disk refused.
+      duplicates: (file name, first, end) of chunks whose records an earlier chunk already
+        gave (a copy); skipped, never merged.
+      foreign: (file name, reason) of chunks of another run, or with other fields; skipped.
+      damaged: (file name, reason) of chunks that failed their checks (magic, version, header,
+        length, CRC) and temporary files a writer left when it died mid-chunk.
+      records: records read.
+    """
+
+    gaps: list[tuple[int, int]]
+    duplicates: list[tuple[str, int, int]]
+    foreign: list[tuple[str, str]]
+    damaged: list[tuple[str, str]]
+    records: int
+
+    @property
+    def ok(self) -> bool:
+        return not (self.gaps or self.duplicates or self.foreign or self.damaged)
+
+    def lines(self) -> list[str]:
+        """The report as lines a person reads."""
+        out = [f"{self.records} records"]
+        out += [f"gap: records {a}..{b - 1} ({b - a}) are missing" for a, b in self.gaps]
+        out += [f"duplicate: {n} holds records {a}..{b - 1} again" for n, a, b in self.duplicates]
+        out += [f"foreign: {n}: {why}" for n, why in self.foreign]
+        out += [f"damaged: {n}: {why}" for n, why in self.damaged]
+        return out
 
 
 @dataclasses.dataclass(frozen=True)
@@ -163,18 +215,78 @@ class Log:
       meta: the run's `meta.json`.
       records: field name -> NumPy array stacked over every complete record, first axis the
         record (one per cycle), in the order written.
-      skipped_chunks: (file name, reason) of every chunk that failed its checks, and of every
-        temporary file a writer left when it died mid-chunk.
+      skipped_chunks: (file name, reason) of every chunk not read: damaged, duplicate or
+        foreign, and every temporary file a writer left when it died mid-chunk.
       chunks: how many chunks were read.
+      report: what was lost or skipped, by record range (`LogReport`).
     """
 
     meta: dict[str, Any]
     records: dict[str, np.ndarray]
     skipped_chunks: list[tuple[str, str]]
     chunks: int
+    report: LogReport | None = None
 
     def __len__(self) -> int:
         return len(next(iter(self.records.values()))) if self.records else 0
+
+
+def _chunk_names(directory: pathlib.Path) -> list[str]:
+    """The chunk files, in the order of their index (not of their names' characters)."""
+    names = [p.name for p in directory.iterdir() if _CHUNK.match(p.name)]
+    return sorted(names, key=lambda n: int(_CHUNK.match(n).group(1)))
+
+
+def _scan(directory: pathlib.Path, load: bool):
+    directory = pathlib.Path(directory)
+    try:
+        meta = json.loads((directory / "meta.json").read_text())
+    except (OSError, json.JSONDecodeError) as err:
+        raise ValueError(f"{directory}: not a curio robot log (meta.json: {err})") from err
+    run_id = meta.get("run_id")
+    damaged = [
+        (p.name, "left half-written by a writer that died")
+        for p in sorted(directory.iterdir())
+        if p.name.startswith(".chunk_")
+    ]
+    foreign: list[tuple[str, str]] = []
+    duplicates: list[tuple[str, int, int]] = []
+    gaps: list[tuple[int, int]] = []
+    parts: list[dict[str, np.ndarray]] = []
+    fields = None
+    expected = None  # the next record index
+    for name in _chunk_names(directory):
+        try:
+            columns, first, run = decode_chunk((directory / name).read_bytes(), with_run=True)
+        except (OSError, ValueError) as err:
+            damaged.append((name, str(err)))
+            continue
+        n = len(next(iter(columns.values()))) if columns else 0
+        if run_id is not None and run is not None and run != run_id:
+            foreign.append((name, f"a chunk of run {run}, not of this log's run {run_id}"))
+            continue
+        if run_id is not None and run is None:
+            foreign.append((name, "a chunk without a run id, in a log that has one"))
+            continue
+        layout = {k: (v.dtype.str, v.shape[1:]) for k, v in columns.items()}
+        if fields is not None and layout != fields:
+            foreign.append((name, "its fields differ from the first chunk's"))
+            continue
+        if expected is not None and first < expected:
+            duplicates.append((name, first, first + n))
+            continue
+        start = 0 if expected is None else expected
+        if first > start:
+            gaps.append((start, first))
+        fields = layout if fields is None else fields
+        expected = first + n
+        if load:
+            parts.append(columns)
+    records = 0 if expected is None else expected - sum(b - a for a, b in gaps)
+    report = LogReport(
+        gaps=gaps, duplicates=duplicates, foreign=foreign, damaged=damaged, records=records
+    )
+    return meta, parts, report
 
 
 def read(directory: str | pathlib.Path) -> Log:
@@ -184,37 +296,50 @@ def read(directory: str | pathlib.Path) -> Log:
       directory: a directory a `Writer` wrote (possibly killed mid-run).
 
     Returns:
-      Log. Chunks whose record ranges are not contiguous with the ones before them (a chunk
-      lost in between) are still read; `records` then has a gap that its `cycle` field shows.
+      Log. A gap (records no chunk holds) is reported in `report.gaps` by record range, and
+      `records` then jumps there, as its `cycle` field shows; duplicate and foreign chunks are
+      reported and skipped; nothing makes the read of the other chunks fail.
 
     Raises:
-      ValueError: no `meta.json` there (not a log), or chunks whose fields differ.
+      ValueError: no `meta.json` there (not a log).
+    """
+    meta, parts, report = _scan(pathlib.Path(directory), load=True)
+    records = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]} if parts else {}
+    skipped = (
+        report.damaged
+        + report.foreign
+        + [(n, f"duplicate of records {a}..{b - 1}") for n, a, b in report.duplicates]
+    )
+    return Log(meta=meta, records=records, skipped_chunks=skipped, chunks=len(parts), report=report)
+
+
+def check(directory: str | pathlib.Path) -> LogReport:
+    """What `read` would report of a log directory (gaps, duplicates, foreign, damaged)."""
+    return _scan(pathlib.Path(directory), load=False)[2]
+
+
+def repair(directory: str | pathlib.Path) -> list[str]:
+    """Move the chunks `read` skips (damaged, duplicate, foreign, left-over temporary files)
+    into `DIR/quarantine/`, so the log reads clean; nothing is deleted. Gaps stay gaps.
+
+    Returns:
+      The names moved.
     """
     directory = pathlib.Path(directory)
-    try:
-        meta = json.loads((directory / "meta.json").read_text())
-    except (OSError, json.JSONDecodeError) as err:
-        raise ValueError(f"{directory}: not a curio robot log (meta.json: {err})") from err
-    names = sorted(p.name for p in directory.iterdir())
-    skipped = [
-        (name, "left half-written by a writer that died")
-        for name in names
-        if name.startswith(".chunk_")
-    ]
-    parts: list[dict[str, np.ndarray]] = []
-    for name in names:
-        if not _CHUNK.match(name):
-            continue
-        try:
-            columns, _ = decode_chunk((directory / name).read_bytes())
-        except (OSError, ValueError) as err:
-            skipped.append((name, str(err)))
-            continue
-        if parts and columns.keys() != parts[0].keys():
-            raise ValueError(f"{directory}/{name}: its fields differ from the first chunk's")
-        parts.append(columns)
-    records = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]} if parts else {}
-    return Log(meta=meta, records=records, skipped_chunks=skipped, chunks=len(parts))
+    report = check(directory)
+    names = [n for n, _ in report.damaged + report.foreign] + [n for n, _, _ in report.duplicates]
+    if names:
+        quarantine = directory / "quarantine"
+        quarantine.mkdir(exist_ok=True)
+        for name in names:
+            target = quarantine / name.lstrip(".")
+            k = 1
+            while target.exists():
+                target = quarantine / f"{name.lstrip('.')}.{k}"
+                k += 1
+            os.replace(directory / name, target)
+        _fsync_dir(directory)
+    return names
 
 
 _STOP = object()
@@ -262,6 +387,10 @@ class Writer:
         if (self.directory / "meta.json").exists():
             raise ValueError(f"{self.directory} already holds a log; choose another directory")
         self.directory.mkdir(parents=True, exist_ok=True)
+        import uuid
+
+        self.run_id = meta.get("run_id") or uuid.uuid4().hex
+        meta = {**meta, "run_id": self.run_id}
         try:
             text = json.dumps(meta, indent=2)
         except TypeError as err:
@@ -274,7 +403,9 @@ class Writer:
         self._failed = 0
         self._appended = 0
         self._written = 0
+        self._next = 0  # the next chunk's first record: it moves past a chunk the disk refused
         self._chunks = 0
+        self._failing = False
         self._closed = False
         self._thread = threading.Thread(target=self._run, name="curio-log-writer", daemon=True)
         self._thread.start()
@@ -288,6 +419,12 @@ class Writer:
     def failed_chunks(self) -> int:
         """Chunks the writer thread could not write (a full disk ...); their records are lost."""
         return self._failed
+
+    @property
+    def failing(self) -> bool:
+        """Whether the last chunk could not be written (a full disk ...): the loop holds the
+        wheels while it is, since nothing it does would be recorded."""
+        return self._failing
 
     @property
     def written(self) -> int:
@@ -360,9 +497,15 @@ class Writer:
             if pending and (stop or flush or len(pending) >= self.chunk_records):
                 try:
                     self._write(pending)
+                    self._failing = False
                 except (OSError, ValueError, TypeError) as err:
                     self._error = err
                     self._failed += 1
+                    self._failing = True
+                    # the records are lost: the next chunk says where it starts, so that the
+                    # reader reports the gap instead of shifting every later record onto it
+                    self._next += len(pending)
+                    self._chunks += 1
                     print(f"curio robot: log chunk not written: {err}", file=sys.stderr)
                 pending = []
             if flush:
@@ -378,8 +521,8 @@ class Writer:
             if len(shapes) != 1:
                 raise ValueError(f"field {key!r} changes dtype or shape between records: {shapes}")
             columns[key] = np.stack(values)
-        data = encode_chunk(columns, self._written)
-        name = f"chunk_{self._chunks:06d}.bin"
+        data = encode_chunk(columns, self._next, self.run_id)
+        name = f"chunk_{self._chunks:0{_DIGITS}d}.bin"
         tmp = self.directory / f".{name}.tmp"
         with open(tmp, "wb") as f:
             f.write(data)
@@ -388,4 +531,5 @@ class Writer:
         os.rename(tmp, self.directory / name)
         _fsync_dir(self.directory)
         self._chunks += 1
+        self._next += len(records)
         self._written += len(records)

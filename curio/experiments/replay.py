@@ -53,6 +53,11 @@ class Transitions:
       dt: seconds per cycle.
       signal_names, feature_groups ({name: (n, m)}), gvf_names: from the log's meta.
       skipped: how many transitions are skipped (gaps, watchdog holds).
+      lost: what the log reported it lost or skipped, as lines (`curio.log.LogReport.lines`,
+        without its count): gaps by cycle range, duplicate, foreign and damaged chunks.
+      check_until: rows before this one may have their replayed δ checked against the logged
+        δ; from the first gap on the robot had learned from cycles the log lost, so its δ is
+        no longer the replay's to match (None: every row).
     """
 
     x: dict[str, np.ndarray]
@@ -65,6 +70,8 @@ class Transitions:
     feature_groups: dict[str, tuple[int, int]]
     gvf_names: tuple[str, ...]
     skipped: int
+    lost: tuple[str, ...] = ()
+    check_until: int | None = None
 
     def __len__(self) -> int:
         return len(self.action)
@@ -116,6 +123,16 @@ def load_transitions(log_dir) -> Transitions:
         delta = np.concatenate([delta[1:], delta[-1:] * np.nan])
     bad[-1] = False  # the last row starts no transition
     mu[bad] = np.nan
+    # the first row after a gap: the robot's learners had moved on through the lost cycles
+    offset = 1 if initial is not None else 0
+    jumps = np.flatnonzero(np.diff(cycle) != 1)
+    check_until = None
+    if initial is not None and cycle[0] != 0:
+        check_until = 0
+    elif len(jumps):
+        check_until = int(jumps[0]) + 1 + offset
+    report = lg.report
+    lost = tuple(report.lines()[1:]) if report is not None else ()
     return Transitions(
         x=x,
         signals=signals,
@@ -127,6 +144,8 @@ def load_transitions(log_dir) -> Transitions:
         feature_groups=groups,
         gvf_names=tuple(meta.get("gvf_names", ())),
         skipped=int(bad.sum()),
+        lost=lost,
+        check_until=check_until,
     )
 
 
@@ -350,6 +369,8 @@ def replay(
     if keep_delta and tr.delta is not None and tuple(h.names) == tr.gvf_names:
         logged = tr.delta[:steps]
         ok = np.isfinite(tr.mu[:steps]) & np.all(np.isfinite(logged), axis=1)
+        if tr.check_until is not None:
+            ok[tr.check_until :] = False  # after a gap: not comparable (see Transitions)
         if ok.any():
             error = float(np.nanmax(np.abs(delta[ok] - logged[ok])))
     return ReplayResult(

@@ -127,6 +127,13 @@ def _replay(args: argparse.Namespace) -> int:
         f"curio replay: {len(tr) - 1} transitions ({(len(tr) - 1) * tr.dt / 60:.1f} min at "
         f"{tr.dt * 1e3:.0f} ms), {tr.skipped} skipped; {what}"
     )
+    for line in tr.lost:  # what the log lost, by cycle range: never a silent difference
+        print(f"  the log: {line}")
+    if tr.check_until is not None:
+        print(
+            f"  δ is checked over the first {tr.check_until} rows only: after a gap the robot "
+            "had learned from cycles the log lost"
+        )
 
     def progress(done, total):
         print(f"\r  {done}/{total} transitions", end="", file=sys.stderr, flush=True)

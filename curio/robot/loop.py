@@ -731,6 +731,17 @@ class Loop:
             else:
                 record[name] = np.asarray(value)
         self.writer.append(record)
+        # a log that cannot be written (a full disk): nothing the robot does would be recorded
+        failing = bool(getattr(self.writer, "failing", False))
+        if failing and "log" not in self.watchdog.reasons:
+            self.watchdog.hold("log")
+            print(
+                f"\ncurio robot: cycle {self.cycle}: the log cannot be written (a full disk?); "
+                "the wheels are held until a chunk is written again",
+                file=self.err,
+            )
+        elif not failing and "log" in self.watchdog.reasons:
+            self.watchdog.release("log")
         if self._trainer_queue is not None:
             try:
                 self._trainer_queue.put_nowait((self.cycle, obs, command, info))

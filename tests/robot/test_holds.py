@@ -9,8 +9,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from curio.agents.surprise import SurpriseAgent
 from curio import log
+from curio.agents.surprise import SurpriseAgent
 from curio.robot import cli, oi
 from curio.robot.loop import RobotConfig, Watchdog
 from curio.robot.types import Frame, SensorFrame
@@ -101,8 +101,9 @@ def test_the_surprise_agent_learns_nothing_from_a_cycle_that_was_not_carried_out
 
 def test_robot_configs_take_the_camera_limit_and_refuse_a_bad_one(tmp_path):
     text = (ROOT / "configs" / "robot_create.toml").read_text()
-    assert cli.parse_config(text).robot.camera_stale_s == 1.0 == RobotConfig().camera_stale_s
-    bad = text.replace("camera_stale_s = 1.0", "camera_stale_s = 0.0")
+    # two frame periods of a 30 fps webcam
+    assert cli.parse_config(text).robot.camera_stale_s == 0.067 == RobotConfig().camera_stale_s
+    bad = text.replace("camera_stale_s = 0.067", "camera_stale_s = 0.0")
     try:
         cli.parse_config(bad, "bad.toml")
     except ValueError as err:

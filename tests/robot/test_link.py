@@ -44,8 +44,10 @@ def test_link_parses_what_comes_in_and_take_sums_odometry():
         assert port.latest().values == frames[1]  # latest has no side effects
         stats = port.stats()
         assert stats.frames == 2 and stats.connected and stats.reconnects == 0
-        # Start, Safe, Stream came back first: bytes outside frames, counted as the parser does
-        assert stats.parse_errors == port.parser.bad_frames + port.parser.skipped_bytes > 0
+        # Start, Safe, a stop, Stream came back first: bytes outside frames, discarded and
+        # counted apart from the bad frames (each counted once)
+        assert stats.parse_errors == port.parser.rejected_frames
+        assert stats.discarded_bytes == port.parser.skipped_bytes > 0
         assert stats.bytes_out == stats.bytes_in
     finally:
         port.close()
@@ -83,8 +85,9 @@ def test_drive_sends_right_first_and_refuses_nan():
             port.drive(float("nan"), 0.0)
         port.stop_wheels()
         time.sleep(0.05)
-        # the echo holds the handshake, then Drive Direct right −250, left 100, then 0, 0
-        assert port.stats().bytes_out == 1 + 1 + len(oi.stream(SMALL)) + 5 + 5
+        # the echo holds the handshake (Start, Safe, a stop, Stream), then Drive Direct
+        # right −250, left 100, then 0, 0
+        assert port.stats().bytes_out == 1 + 1 + 5 + len(oi.stream(SMALL)) + 5 + 5
 
 
 # --- against the fake Create over a pty ---------------------------------------------------------
@@ -156,7 +159,11 @@ def test_writes_from_two_threads_are_never_interleaved(robot, port):
 def test_the_link_counts_corruption_and_keeps_streaming(robot, port, kind):
     before = port.stats()
     robot.inject(kind, duration_s=0.2)
-    assert _wait(lambda: port.stats().parse_errors > before.parse_errors)
+
+    def errors(stats):  # noise without a 19 in it is only discarded bytes, no bad frame
+        return stats.parse_errors + stats.discarded_bytes
+
+    assert _wait(lambda: errors(port.stats()) > errors(before))
     frames = port.stats().frames
     assert _wait(lambda: port.stats().frames >= frames + 5)
     assert port.stats().connected

@@ -288,8 +288,8 @@ def test_every_cycle_is_logged_and_commanded(tmp_path):
     want = {
         "cycle", "t", "period_ms", "compute_ms", "sensor_age_ms", "frame_age_ms", "sensor_seq",
         "frame_seq", "sensors/bumps_wheel_drops", "sensors/current", "sensors/oi_mode", "command",
-        "stopped", "wheel_drop", "cliff", "passive_drop", "delta", "z", "policy", "action", "mu",
-        "x/trace", "x/pixels", "signals",
+        "stopped", "wheel_drop", "cliff", "passive_drop", "safety_hold", "delta", "z", "policy",
+        "action", "mu", "x/trace", "x/pixels", "signals",
     }  # fmt: skip
     assert set(got.records) == want
     assert got.records["sensors/current"].dtype == np.int32
