@@ -6,8 +6,9 @@ For each model it runs
 
 with seed A's surprise agent (`configs/robot_create.toml`), reads the run's `metrics.json` and
 prints it against the targets: cycle period p99 ≤ 31 ms, agent step p99 ≤ 10 ms, wheels
-stopped ≤ 100 ms after a stall starts (measured by the fake from the stall's start to the
-first Drive Direct (0, 0) it receives), no crash, and every cycle logged. The fake runs in a
+stopped ≤ 100 ms after every fault, by cause (measured by the fake from the fault's start, or
+for a port outage from the moment the port was back, to the first Drive Direct (0, 0) it
+receives), no crash, and every cycle logged. The fake runs in a
 child process on the same machine, so its simulation shares the cores with the loop.
 
 Usage:
@@ -83,12 +84,21 @@ def sleep_lateness(seconds: float = 10.0, period: float = 0.03) -> dict[str, flo
     }
 
 
+def worst_stops(m: dict) -> dict[str, float | None]:
+    """The longest stop of each cause, ms (from `metrics.json`'s `stop_latency_ms`)."""
+    by_cause = m.get("stop_latency_ms") or {}
+    return {
+        cause: (None if s["never_stopped"] else s["max"]) for cause, s in sorted(by_cause.items())
+    }
+
+
 def verdicts(code: int, m: dict) -> dict[str, bool]:
-    latency = m.get("max_stop_latency_ms")
+    worst = worst_stops(m)
     return {
         "period p99 ≤ 31 ms": bool(m) and m["cycle_period_ms"]["p99"] <= TARGETS["period_p99_ms"],
         "step p99 ≤ 10 ms": bool(m) and m["compute_ms"]["p99"] <= TARGETS["compute_p99_ms"],
-        "stop ≤ 100 ms": latency is not None and latency <= TARGETS["stop_latency_ms"],
+        "every stop ≤ 100 ms": bool(worst)
+        and all(v is not None and v <= TARGETS["stop_latency_ms"] for v in worst.values()),
         "no crash": code == 0,
         "every cycle logged": bool(m) and m["log_records"] == m["cycles"],
     }
@@ -144,7 +154,8 @@ def main(argv=None) -> int:
                     f"{_f(m['compute_ms']['p50'])} / {_f(m['compute_ms']['p99'])} / "
                     f"{_f(m['compute_ms']['max'])} | {m['overruns']} | "
                     f"{sum(m['faults_injected'].values())} | {m['stale_stops']} | "
-                    f"{_f(m['max_stop_latency_ms'])} | {m['parse_errors']} | {m['reconnects']} | "
+                    f"{', '.join(f'{c} {_f(v)}' for c, v in worst_stops(m).items())} | "
+                    f"{m['parse_errors']} | {m['reconnects']} | "
                     f"{m['log_records']} | {_met(ok)} |"
                 )
             else:
@@ -153,7 +164,7 @@ def main(argv=None) -> int:
     print(f"\nload average after: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
     head = (
         "| model | cycles | period ms p50 / p99 / max | step ms p50 / p99 / max | overruns "
-        "| faults | stale stops | max stop latency ms | parse errors | reconnects | records "
+        "| faults | stale stops | longest stop by cause, ms | parse errors | reconnects | records "
         "| targets met |\n"
         "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|\n"
     )
@@ -166,8 +177,8 @@ def main(argv=None) -> int:
             f.write(
                 heading(title, invocation)
                 + f"- load average before: {load_before}; baseline: {baseline}\n"
-                f"- targets: period p99 ≤ 31 ms, step p99 ≤ 10 ms, stop ≤ 100 ms after a "
-                "stall, no crash, log_records == cycles\n\n"
+                f"- targets: period p99 ≤ 31 ms, step p99 ≤ 10 ms, every stop ≤ 100 ms after "
+                "its fault, no crash, log_records == cycles\n\n"
             )
             f.write(text)
     return 0 if all_ok else 1

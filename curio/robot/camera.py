@@ -13,6 +13,7 @@ every driver honours), so the true age is at least the logged one.
 
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
 
@@ -70,6 +71,9 @@ class Camera:
         otherwise be read as fast as it decodes); default 30, or the file's own rate.
       loop_file: start a video file again at its end (otherwise the grabber stops there and
         `latest()` keeps the last frame).
+      reopen_after_s: a live camera whose reads have failed for this long is released and
+        opened again (a webcam that died or was unplugged and put back), with backoff; the
+        loop holds the wheels meanwhile, as the newest frame ages. `reopens` counts them.
     """
 
     def __init__(
@@ -81,6 +85,7 @@ class Camera:
         capture_size: tuple[int, int] | None = None,
         fps: float | None = None,
         loop_file: bool = False,
+        reopen_after_s: float = 0.5,
     ):
         if channels not in (1, 3):
             raise ValueError(f"channels must be 1 (grey) or 3 (RGB), got {channels!r}")
@@ -100,6 +105,10 @@ class Camera:
         self.size: tuple[int, int] | None = None  # what the device gave, read back by start()
         self.frames = 0  # frames grabbed
         self.errors = 0  # failed reads
+        self.reopens = 0  # times a dead live camera was opened again
+        if not reopen_after_s > 0:
+            raise ValueError(f"reopen_after_s must be positive, got {reopen_after_s!r}")
+        self.reopen_after_s = float(reopen_after_s)
         self._latest: Frame | None = None
         self._cap = None
         self._thread: threading.Thread | None = None
@@ -130,10 +139,29 @@ class Camera:
           RuntimeError: the camera cannot be opened or gives no first frame; the message names
             the source and what was tried.
         """
-        import cv2
 
         if self._thread is not None:
             return self
+        cap = self._open()
+        ok, image = cap.read()
+        if not ok or image is None:
+            cap.release()
+            raise RuntimeError(
+                f"camera {self.source!r} opened but gave no frame: {self._describe()}"
+            )
+        self.size = (int(image.shape[0]), int(image.shape[1]))
+        self._cap = cap
+        self._store(image, time.monotonic())
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name="curio-camera", daemon=True)
+        self._thread.start()
+        return self
+
+    def _open(self):
+        """Open the capture and ask for the format, size, rate and buffer (RuntimeError if it
+        cannot be opened)."""
+        import cv2
+
         if isinstance(self.source, int):
             cap = cv2.VideoCapture(self.source, cv2.CAP_V4L2)
         else:
@@ -151,19 +179,7 @@ class Camera:
         else:
             file_fps = cap.get(cv2.CAP_PROP_FPS)
             self._period = 1.0 / (self.fps or (file_fps if file_fps > 0 else 30.0))
-        ok, image = cap.read()
-        if not ok or image is None:
-            cap.release()
-            raise RuntimeError(
-                f"camera {self.source!r} opened but gave no frame: {self._describe()}"
-            )
-        self.size = (int(image.shape[0]), int(image.shape[1]))
-        self._cap = cap
-        self._store(image, time.monotonic())
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name="curio-camera", daemon=True)
-        self._thread.start()
-        return self
+        return cap
 
     def latest(self) -> Frame | None:
         """The newest frame, or None before the first; never blocks."""
@@ -200,6 +216,7 @@ class Camera:
         cap = self._cap
         next_t = time.monotonic() + self._period
         failures = 0
+        last_ok = time.monotonic()
         while not self._stop.is_set():
             if self._period:
                 # a file stands in for a live camera: hand its frames over at the frame rate
@@ -211,6 +228,7 @@ class Camera:
             t = time.monotonic()
             if ok and image is not None:
                 failures = 0
+                last_ok = t
                 self._store(image, t)
                 continue
             self.errors += 1
@@ -220,5 +238,27 @@ class Camera:
                 cap.set(cv2.CAP_PROP_POS_FRAMES, 0)
                 continue
             failures += 1
-            # a live camera that stops giving frames: the loop sees the frames' age grow
+            # a live camera that stops giving frames: the loop sees the frames' age grow and
+            # holds the wheels; after reopen_after_s, release it and open it again
+            if t - last_ok >= self.reopen_after_s:
+                cap = self._reopen(cap)
+                last_ok = time.monotonic()
+                continue
             self._stop.wait(min(0.5, 0.01 * failures))
+
+    def _reopen(self, cap):
+        """Release a dead capture and open the source again until it opens (or close)."""
+        delay = 0.05
+        with contextlib.suppress(Exception):
+            cap.release()
+        while not self._stop.is_set():
+            try:
+                cap = self._open()
+            except RuntimeError:
+                self._stop.wait(delay)
+                delay = min(2 * delay, 1.0)
+                continue
+            self._cap = cap
+            self.reopens += 1
+            return cap
+        return cap

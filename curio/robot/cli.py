@@ -232,11 +232,15 @@ def _run(args: argparse.Namespace) -> int:
     except (RuntimeError, OSError) as err:  # no camera, no serial port, no first frame
         print(f"curio robot: {type(err).__name__}: {err}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:  # Ctrl-C before the loop ran (it handles its own): one line
+        print("\ncurio robot: interrupted; the wheels are stopped", file=sys.stderr)
+        return 130
 
 
 def _prepare_out(out: pathlib.Path, overwrite: bool) -> None:
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"--out {out} is a file, not a directory: choose a directory")
+    for path in (out, *out.parents):
+        if path.exists() and not path.is_dir():
+            raise ValueError(f"--out {out}: {path} is a file, not a directory; choose a directory")
     used = [name for name in _OUTPUTS if (out / name).exists()]
     if used and not overwrite:
         raise ValueError(
@@ -274,6 +278,24 @@ def stop_latencies(events: list[dict], receipts: list[tuple]) -> list[float]:
         zero = [t for t, right, left in receipts if t >= t0 and right == 0 and left == 0]
         out.append((min(zero) - t0) * 1e3 if zero else math.inf)
     return out
+
+
+ROUND_S = 15.0  # a run longer than two rounds gets the faults again every round
+
+
+def plan_rounds(faults, duration: float, seed: int) -> list:
+    """The fake's faults over a run: once over a short run (`fake.plan_faults`); over a run
+    longer than 2 · ROUND_S, once every ROUND_S seconds, each round jittered with its own seed
+    (a soak meets every fault at many random moments)."""
+    from curio.robot import fake
+
+    if duration <= 2 * ROUND_S:
+        return fake.plan_faults(faults, duration, seed)
+    plan = []
+    for r in range(int(duration // ROUND_S)):
+        for f in fake.plan_faults(faults, ROUND_S, seed + r):
+            plan.append(fake.FaultSpec(f.kind, r * ROUND_S + f.at_s, f.duration_s, **f.params))
+    return plan
 
 
 def cause_latencies(
@@ -464,7 +486,7 @@ def _run_prepared(
             # planned over the loop's run, and injected from here once the loop has started
             # (the fake's own schedule would count from its start, before the agent compiles)
             if faults:
-                plan = fake.plan_faults(faults, duration or 60.0, rc.seed)
+                plan = plan_rounds(faults, duration or 60.0, rc.seed)
             handle = fake.spawn(
                 model,
                 faults=(),

@@ -498,6 +498,7 @@ def spawn(
             stdin=subprocess.PIPE,
             pass_fds=(write_fd,),
             env=env,
+            start_new_session=True,  # Ctrl-C is the parent's to handle; the child ends with it
         )
     finally:
         os.close(write_fd)

@@ -598,9 +598,12 @@ def encode_frame(values: Mapping[int, int], ids: Sequence[int]) -> bytes:
     return bytes(frame)
 
 
-def decode_frame(frame: bytes, ids: Sequence[int]) -> dict[int, int] | None:
-    """The values in one whole frame of `ids`, or None if it is not exactly a valid frame."""
-    parser = StreamParser(ids)
+def decode_frame(
+    frame: bytes, ids: Sequence[int], ranges: Mapping[int, tuple[int, int]] | None = None
+) -> dict[int, int] | None:
+    """The values in one whole frame of `ids`, or None if it is not exactly a valid frame
+    (with `ranges`, e.g. `VALID_RANGES[model]`: or holds a value outside its range)."""
+    parser = StreamParser(ids, ranges)
     if len(frame) != parser.frame_size:
         return None
     return parser._parse_at(bytes(frame), 0)

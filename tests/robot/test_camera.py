@@ -111,3 +111,58 @@ def test_cannot_open_names_the_source_and_what_was_tried(tmp_path):
 def test_bad_arguments_are_clear_errors(kwargs, match):
     with pytest.raises(ValueError, match=match):
         Camera(0, **kwargs)
+
+
+class _DyingCapture:
+    """A stand-in for cv2.VideoCapture: the first one opened dies after 5 frames (a webcam
+    unplugged); the next opens once the 'device' is back and gives frames."""
+
+    opened = 0
+    back = False
+
+    def __init__(self, *args):
+        type(self).opened += 1
+        self.number = type(self).opened
+        self.reads = 0
+
+    def isOpened(self):
+        return self.number == 1 or type(self).back
+
+    def set(self, *args):
+        return True
+
+    def get(self, *args):
+        return 0.0
+
+    def read(self):
+        self.reads += 1
+        time.sleep(0.005)
+        if self.number == 1 and self.reads > 5:
+            return False, None
+        return True, np.full((48, 64, 3), self.number, np.uint8)
+
+    def release(self):
+        pass
+
+
+def test_a_dead_live_camera_is_opened_again_when_it_comes_back(monkeypatch):
+    import cv2
+
+    monkeypatch.setattr(cv2, "VideoCapture", _DyingCapture)
+    cam = Camera(0, size=(12, 16), reopen_after_s=0.1).start()
+    try:
+        end = time.monotonic() + 5.0
+        while cam.errors == 0 and time.monotonic() < end:
+            time.sleep(0.01)
+        stale = cam.latest()
+        time.sleep(0.3)  # dead, and the device not back yet: reopening fails, frames age
+        assert cam.reopens == 0 and cam.latest() is stale and _DyingCapture.opened > 2
+        _DyingCapture.back = True
+        while cam.reopens == 0 and time.monotonic() < end:
+            time.sleep(0.01)
+        while cam.latest().seq == stale.seq and time.monotonic() < end:
+            time.sleep(0.01)
+        assert cam.reopens == 1 and cam.latest().seq > stale.seq
+        assert cam.latest().image[0, 0, 0] > 1  # from the capture opened again
+    finally:
+        cam.close()

@@ -8,6 +8,7 @@ latencies themselves (about 60–95 ms) are what `metrics.json`, the bench and t
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import pathlib
@@ -74,9 +75,10 @@ def test_an_agent_that_stops_commanding_is_latched_by_the_driver(robot):
         drive_for(link, 0.3)
         t_last = time.monotonic()
         link.drive(0.2, -0.2)
-        assert wait_until(lambda: "latch" in link.holding)
+        assert wait_until(lambda: first_zero_after(robot, t_last) is not None)
+        assert wait_until(lambda: [c for t, c in link.stops if t >= t_last])
         t_stop = first_zero_after(robot, t_last)
-        assert t_stop is not None and t_stop - t_last <= STOP_LIMIT_S
+        assert t_stop - t_last <= STOP_LIMIT_S
         # the stop is the latch's (on a loaded machine a late stream frame may stop the wheels
         # first: then the driver's stale-sensor hold has it, and the latch finds them stopped)
         latch = [t for t, c in link.stops if c == "latch" and t >= t_last]
@@ -179,3 +181,40 @@ def test_a_driver_that_dies_is_restarted_and_its_successor_stops_the_wheels_firs
         assert wait_until(lambda: first_zero_after(robot, t_kill) is not None)
         drive_for(link, 0.3)
         assert moving_after(robot, first_zero_after(robot, t_kill))
+
+
+def test_overruns_and_an_exception_in_the_loop_stop_the_wheels_through_the_driver(robot, tmp_path):
+    import jax.numpy as jnp
+
+    from curio import log
+    from curio.robot import cli
+    from curio.robot.loop import Loop, RobotConfig
+    from tests.robot.test_loop import _STEP, FakeCamera
+
+    def step(state, obs, cycle):
+        if 10 <= int(cycle) < 14:
+            time.sleep(0.05)  # four cycles over the 30 ms period: the overrun limit is 3
+        if int(cycle) == 30:
+            raise RuntimeError("the agent's step failed")
+        return _STEP(state, obs, cycle)
+
+    with driver.DriverLink(robot.port, MODEL) as link:
+        loop = Loop(
+            step=step,
+            state=jnp.int32(0),
+            link=link,
+            camera=FakeCamera(),
+            writer=log.Writer(tmp_path / "log", {}, chunk_records=8),
+            config=RobotConfig(checkpoint_every_s=0.0),
+            model=MODEL,
+            err=io.StringIO(),
+        )
+        loop.wait_ready(5.0)
+        with pytest.raises(RuntimeError, match="step failed"):
+            loop.run(duration=10.0, install_signals=False)
+    assert wait_until(lambda: link._closed)
+    holds = list(loop.watchdog.stops)
+    got = cli.cause_latencies([], robot.drive_receipts(), holds=holds)
+    assert set(got) >= {"overrun", "exception"}, holds
+    for cause in ("overrun", "exception"):
+        assert all(0 <= ms <= STOP_LIMIT_S * 1e3 for ms in got[cause]), (cause, got)

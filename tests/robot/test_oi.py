@@ -395,3 +395,33 @@ def test_safety_reads_wheel_drops_cliffs_and_the_oi_mode():
     assert oi.safety(_frame_values(p35=9))["oi_mode"] == "unknown"
     with pytest.raises(ValueError, match="safety needs"):
         oi.safety({7: 0})
+
+
+def test_a_frame_whose_checksum_passes_by_chance_is_caught_by_the_documented_ranges():
+    # issue 17: two bytes corrupted in a frame pass the 8-bit checksum about once in 256
+    model = oi.MODELS["create2"]
+    ids = model.stream_ids
+    values = {i: 0 for i in ids} | {7: 2, 22: 16000, 23: -300, 24: 25, 25: 2500, 26: 3000}
+    values |= {35: 2, 41: 200, 42: -200, 43: 1234, 44: -321}
+    frame = oi.encode_frame(values, ids)
+    rng = np.random.default_rng(0)
+    ranges = oi.VALID_RANGES["create2"]
+    passed = caught = 0
+    for _ in range(20_000):
+        bad = bytearray(frame)
+        for k in rng.choice(np.arange(2, len(frame) - 1), 2, replace=False):
+            bad[k] ^= int(rng.integers(1, 256))
+        plain = oi.decode_frame(bytes(bad), ids)
+        if plain is None:
+            continue
+        passed += 1  # the checksum passed (the two changes cancel out mod 256)
+        checked = oi.decode_frame(bytes(bad), ids, ranges)
+        if checked is None:
+            caught += 1
+            assert oi.out_of_range(plain, model)
+        else:
+            assert not oi.out_of_range(checked, model)
+    assert passed > 0 and caught > 0
+    # what the ranges cannot catch: a change in a packet whose every value is valid (distance,
+    # angle, current, the encoders, a voltage's low byte ...); they catch most of the rest
+    assert caught / passed > 0.3, (caught, passed)

@@ -94,6 +94,22 @@ def test_arguments_are_checked_before_anything_starts(tmp_path, capsys):
     assert not (out / "log").exists()  # nothing started, nothing written
 
 
+def test_out_on_a_file_is_a_clear_error_and_a_failed_start_leaves_nothing(tmp_path, capsys):
+    (tmp_path / "file").write_text("mine")
+    for out in (tmp_path / "file", tmp_path / "file" / "run"):
+        code = curio_cli.main(["robot", "--port", "fake", "--out", str(out), "--duration", "1"])
+        assert code == 2 and "is a file, not a directory" in capsys.readouterr().err
+    assert (tmp_path / "file").read_text() == "mine"
+    # no such camera: the start fails after writing config.toml; it is gone, so a retry runs
+    out = tmp_path / "run"
+    argv = ["robot", "--port", "/nonexistent/tty", "--camera", str(tmp_path / "no.avi")]
+    for _ in range(2):
+        code = curio_cli.main([*argv, "--out", str(out), "--quiet"])
+        err = capsys.readouterr().err
+        assert code == 1 and "cannot open camera" in err and "already holds" not in err
+        assert not any(out.iterdir())
+
+
 def test_a_used_out_directory_is_refused_and_kept(tmp_path, capsys):
     out = tmp_path / "run"
     (out / "log").mkdir(parents=True)
