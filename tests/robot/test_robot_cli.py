@@ -146,7 +146,7 @@ def test_the_robot_module_imports_only_the_standard_library_at_its_top():
 
 def test_end_to_end_on_the_fake_create_with_every_fault(tmp_path):
     out = tmp_path / "run"
-    duration = float(os.environ.get("CURIO_ROBOT_E2E_S", "12"))
+    duration = float(os.environ.get("CURIO_ROBOT_E2E_S", "13"))
     command = [
         sys.executable,
         "-m",
@@ -172,6 +172,20 @@ def test_end_to_end_on_the_fake_create_with_every_fault(tmp_path):
     assert metrics["reconnects"] >= 1 and metrics["stale_stops"] >= 1
     assert metrics["parse_errors"] >= 1  # noise, bad checksums and dropped bytes were seen
     assert isinstance(metrics["max_stop_latency_ms"], float)
+    # every cause the run met was stopped, at the fake's wheels, within the safety limit (the
+    # measured latencies, about 30–95 ms, are the bench's and the soak's to report)
+    from curio.robot.loop import STOP_LIMIT_S
+
+    stops = metrics["stop_latency_ms"]
+    assert {"stale_sensors", "port_outage", "dead_camera", "agent_hang"} <= set(stops), stops
+    for cause, s in stops.items():
+        assert s["count"] >= 1 and s["never_stopped"] == 0, (cause, s)
+        assert s["max"] <= STOP_LIMIT_S * 1e3, (cause, s)
+    assert len(metrics["port_outages_ms"]) >= 1 and min(metrics["port_outages_ms"]) >= 500
+    # a reconnect's Start is no drop to Passive: nothing held the wheels for the operator
+    assert metrics["safety_hold"] is None and metrics["safety_holds"] == []
+    assert metrics["log_lost"]["appended"] == metrics["log_lost"]["read_back"]
+    assert metrics["log_lost"]["gaps"] == [] and metrics["driver_restarts"] == 0
     for key in ("cycle_period_ms", "compute_ms"):
         assert set(metrics[key]) == {"p50", "p99", "max"}
         assert 0 < metrics[key]["p50"] <= metrics[key]["p99"] <= metrics[key]["max"]
@@ -211,12 +225,20 @@ def test_a_wheel_drop_on_the_fake_is_reported_as_a_drop_to_passive(tmp_path):
     assert proc.returncode == 0, proc.stderr[-4000:]
     assert "dropped from safe to passive (wheel_drop)" in proc.stderr
     assert "1 drops to Passive" in proc.stderr
+    # nothing drives again until the operator acknowledges, and the run says so
+    assert "the wheels are held after a wheel_drop" in proc.stderr
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["safety_hold"] == "wheel_drop" and metrics["acks"] == 0
+    assert [h["cause"] for h in metrics["safety_holds"]] == ["wheel_drop"]
     from curio import log
 
     records = log.read(out / "log").records
     assert records["passive_drop"].sum() == 1
     first = np.flatnonzero(records["passive_drop"])[0]
     assert records["wheel_drop"][first] and records["sensors/oi_mode"][first] == 1
+    held = np.flatnonzero(records["safety_hold"])
+    # no command reached the wheels (the first held cycle may have sent one as the hold began)
+    assert len(held) > 1 and records["stopped"][held[1:]].all()
     assert json.loads((out / "metrics.json").read_text())["faults_injected"] == {"wheel_drop": 1}
 
 
