@@ -7,9 +7,10 @@ a learner learns. Modules (imported on use, so that `import curio.robot` stays l
 - `oi`: the Open Interface as pure functions on bytes: command encoders, the sensor packet table,
   the stream parser, sensor values to an observation.
 - `link`: the serial link (pyserial): a reader thread, whole writes under a lock, reconnection.
+- `driver`: the driver process that owns the link and stops the wheels when the agent's
+  commands stop coming (a dead or hung agent), and `DriverLink`, the agent's end of it.
 - `camera`: the webcam grabber thread that always holds the newest frame.
 - `loop`: the 30 ms loop with its watchdog.
-- `log`: crash-safe, chunked, append-only logs and their reader.
 - `fake`: a fake Create that speaks the Open Interface byte for byte on a pseudo-terminal.
 - `view`: the live terminal view of a run.
 - `cli`: the `curio robot` command.

@@ -40,7 +40,7 @@ def test_the_agents_gvfs_replay_to_the_logged_delta(log_dir, engine):
         assert result.max_delta_error < 1e-6 * (1 + np.abs(result.delta).max())
 
 
-def test_a_lost_chunk_cuts_the_stream_there(log_dir, tmp_path):
+def test_a_lost_chunk_cuts_the_stream_there(log_dir, tmp_path, capsys):
     import shutil
 
     copy = tmp_path / "log"
@@ -54,6 +54,18 @@ def test_a_lost_chunk_cuts_the_stream_there(log_dir, tmp_path):
     result = replay.replay(tr, agent.horde, agent.pi)
     assert np.all(np.isfinite(result.delta))
     assert bool(np.asarray(result.last.skipped).any()) is False
+    # the loss is said by cycle range, and δ is checked only before it: after the gap the robot
+    # had learned from the 50 cycles the log lost, so the replay's δ differs there
+    assert tr.lost == ("gap: records 50..99 (50) are missing",)
+    assert tr.check_until == 51  # the initial features and cycles 0-49
+    exact = replay.replay(tr, agent.horde, agent.pi, engine="exact")
+    assert exact.max_delta_error == 0.0
+    after = np.abs(exact.delta[51:] - tr.delta[51 : exact.steps])
+    assert np.nanmax(after) > 0  # what the check would have wrongly blamed on the replay
+    assert main(["replay", str(copy), "--engine", "exact"]) == 0
+    printed = capsys.readouterr().out
+    assert "the log: gap: records 50..99 (50) are missing" in printed
+    assert "checked over the first 51 rows only" in printed
 
 
 def test_watchdog_holds_are_not_learned_from(log_dir, tmp_path):
