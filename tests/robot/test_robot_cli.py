@@ -110,6 +110,23 @@ def test_out_on_a_file_is_a_clear_error_and_a_failed_start_leaves_nothing(tmp_pa
         assert not any(out.iterdir())
 
 
+def test_ctrl_c_before_the_loop_runs_ends_with_one_line_and_leaves_nothing(
+    tmp_path, capsys, monkeypatch
+):
+    from curio.robot import fake
+
+    def interrupted(*args, **kwargs):  # Ctrl-C while the fake starts (or the agent compiles)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(fake, "spawn", interrupted)
+    out = tmp_path / "run"
+    code = curio_cli.main(["robot", "--port", "fake", "--out", str(out), "--quiet"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 130 and err[-1] == "curio robot: interrupted; the wheels are stopped"
+    assert not any("Traceback" in line for line in err)
+    assert not any(out.iterdir())  # and a retry is not blocked
+
+
 def test_a_used_out_directory_is_refused_and_kept(tmp_path, capsys):
     out = tmp_path / "run"
     (out / "log").mkdir(parents=True)
