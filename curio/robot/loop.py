@@ -679,17 +679,24 @@ class Loop:
             self.state = self.not_taken(self.state)
         safety = self.safety(sensors.values)
         mode = safety["oi_mode"]
-        dropped = self._mode in ("safe", "full") and mode == "passive"
-        if dropped:
-            summary.passive_drops += 1
+        hold = getattr(self.link, "safety_hold", None)
+        if hasattr(self.link, "safety_hold"):
+            # the driver decides (it knows the Passive of its own handshake after a reconnect
+            # is no drop): a drop is the cycle its safety hold begins
+            dropped = hold is not None and hold != self._safety
+            causes = [hold] if hold in ("wheel_drop", "cliff") else ["no wheel drop or cliff"]
+        else:
+            dropped = self._mode in ("safe", "full") and mode == "passive"
             causes = [n for n in ("wheel_drop", "cliff") if safety[n]] or ["no wheel drop or cliff"]
+        if dropped:
+            was = self._mode if self._mode in ("safe", "full") else "safe"
+            summary.passive_drops += 1
             print(
-                f"curio robot: cycle {self.cycle}: the OI dropped from {self._mode} to passive "
+                f"curio robot: cycle {self.cycle}: the OI dropped from {was} to passive "
                 f"({', '.join(causes)}); it ignores Drive Direct until put back in Safe",
                 file=self.err,
             )
         self._mode = mode
-        hold = getattr(self.link, "safety_hold", None)
         if hold is not None and hold != self._safety:
             self.safety_holds.append({"cause": hold, "cycle": self.cycle, "t": start})
             print(

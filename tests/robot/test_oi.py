@@ -406,22 +406,34 @@ def test_a_frame_whose_checksum_passes_by_chance_is_caught_by_the_documented_ran
     frame = oi.encode_frame(values, ids)
     rng = np.random.default_rng(0)
     ranges = oi.VALID_RANGES["create2"]
+    plain_parser, checked_parser = oi.StreamParser(ids), oi.StreamParser(ids, ranges)
+
+    def parse(parser, data):
+        got = parser.feed(data)
+        parser.reset()  # each frame on its own
+        return got[0] if got else None
+
     passed = caught = 0
-    for _ in range(20_000):
+    positions = rng.integers(2, len(frame) - 1, (20_000, 2))
+    flips = rng.integers(1, 256, (20_000, 2))
+    for (i, j), (a, b) in zip(positions, flips, strict=True):
+        if i == j:
+            continue
         bad = bytearray(frame)
-        for k in rng.choice(np.arange(2, len(frame) - 1), 2, replace=False):
-            bad[k] ^= int(rng.integers(1, 256))
-        plain = oi.decode_frame(bytes(bad), ids)
+        bad[i] ^= int(a)
+        bad[j] ^= int(b)
+        plain = parse(plain_parser, bytes(bad))
         if plain is None:
             continue
         passed += 1  # the checksum passed (the two changes cancel out mod 256)
-        checked = oi.decode_frame(bytes(bad), ids, ranges)
+        checked = parse(checked_parser, bytes(bad))
         if checked is None:
             caught += 1
             assert oi.out_of_range(plain, model)
         else:
             assert not oi.out_of_range(checked, model)
+    assert checked_parser.out_of_range == caught
     assert passed > 0 and caught > 0
     # what the ranges cannot catch: a change in a packet whose every value is valid (distance,
     # angle, current, the encoders, a voltage's low byte ...); they catch most of the rest
-    assert caught / passed > 0.3, (caught, passed)
+    assert caught / passed > 0.3, (caught, passed)  # 11 of the 29 that passed, with seed 0

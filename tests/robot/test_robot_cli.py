@@ -198,7 +198,9 @@ def test_end_to_end_on_the_fake_create_with_every_fault(tmp_path):
     for cause, s in stops.items():
         assert s["count"] >= 1 and s["never_stopped"] == 0, (cause, s)
         assert s["max"] <= STOP_LIMIT_S * 1e3, (cause, s)
-    assert len(metrics["port_outages_ms"]) >= 1 and min(metrics["port_outages_ms"]) >= 500
+    # the injected disconnect (0.5 s) is among them; a write that timed out on a loaded machine
+    # also drops and reopens the port, a short outage of its own
+    assert max(metrics["port_outages_ms"]) >= 500
     # a reconnect's Start is no drop to Passive: nothing held the wheels for the operator
     assert metrics["safety_hold"] is None and metrics["safety_holds"] == []
     assert metrics["log_lost"]["appended"] == metrics["log_lost"]["read_back"]
