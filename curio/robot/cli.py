@@ -464,7 +464,7 @@ def _run_prepared(
     from curio.robot import oi
     from curio.robot.camera import Camera
     from curio.robot.driver import DriverLink
-    from curio.robot.loop import Loop, make_step
+    from curio.robot.loop import SAFETY_HOLDS, Loop, make_step
     from curio.robot.view import View
 
     if teleop:
@@ -526,6 +526,7 @@ def _run_prepared(
             "port": str(port) if not fake_port else "fake",
             "camera": str(camera),
             "camera_size_read_back": list(cam.size) if cam.size else None,
+            "safety_hold_codes": ["none", *SAFETY_HOLDS],  # the log's `safety_hold` field
             "jax": jax.__version__,
         }
         if teleop:

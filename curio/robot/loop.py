@@ -100,6 +100,9 @@ class RobotConfig:
     seed: int = 0
 
 
+# the driver's safety holds, as the log codes them (`safety_hold`: 0 none, 1 + the index here)
+SAFETY_HOLDS = ("cliff", "wheel_drop", "passive_drop")
+
 # allowed ranges of the [robot] numbers (low, high), None for no bound. The ones that decide how
 # long the wheels may go on after a fault are safety limits that no config can lift: every stop
 # comes within STOP_LIMIT_S (the products watchdog_cycles·period and overrun_limit·period are
@@ -730,7 +733,8 @@ class Loop:
         record["wheel_drop"] = np.bool_(safety["wheel_drop"])
         record["cliff"] = np.bool_(safety["cliff"])
         record["passive_drop"] = np.bool_(dropped)
-        record["safety_hold"] = np.bool_(hold is not None)
+        # 0 none, else 1 + its index in SAFETY_HOLDS (the cause, also in meta.json)
+        record["safety_hold"] = np.int8(SAFETY_HOLDS.index(hold) + 1 if hold in SAFETY_HOLDS else 0)
         for name, value in info._asdict().items():
             if isinstance(value, dict):
                 for k, v in value.items():

@@ -10,8 +10,10 @@ import json
 import math
 import os
 import pathlib
+import signal
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -236,19 +238,33 @@ def test_end_to_end_on_the_fake_create_with_every_fault(tmp_path):
     assert replay.replay(tr, agent.horde, agent.pi, engine="exact").max_delta_error == 0.0
 
 
-def test_a_wheel_drop_on_the_fake_is_reported_as_a_drop_to_passive(tmp_path):
+def test_a_wheel_drop_holds_the_wheels_until_the_operator_acknowledges(tmp_path):
     out = tmp_path / "run"
     command = [sys.executable, "-m", "curio.cli", "robot", "--port", "fake", "--faults"]
     command += ["wheel_drop", "--duration", "4", "--out", str(out), "--quiet"]
-    proc = subprocess.run(command, capture_output=True, text=True, cwd=ROOT, timeout=300)
-    assert proc.returncode == 0, proc.stderr[-4000:]
-    assert "dropped from safe to passive (wheel_drop)" in proc.stderr
-    assert "1 drops to Passive" in proc.stderr
-    # nothing drives again until the operator acknowledges, and the run says so
-    assert "the wheels are held after a wheel_drop" in proc.stderr
+    proc = subprocess.Popen(command, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    lines = []
+    try:
+        for line in proc.stderr:
+            lines.append(line)
+            if "the wheels are held after a wheel_drop" in line:
+                time.sleep(0.4)  # the robot back on the floor (the fault lasts 0.2 s)
+                os.kill(proc.pid, signal.SIGUSR1)  # the operator acknowledges
+                break
+        lines += proc.stderr.read().splitlines(keepends=True)
+        proc.wait(300)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    stderr = "".join(lines)
+    assert proc.returncode == 0, stderr[-4000:]
+    assert "dropped from safe to passive (wheel_drop)" in stderr
+    assert "1 drops to Passive" in stderr
+    assert "the operator acknowledged the wheel_drop hold; re-arming" in stderr
     metrics = json.loads((out / "metrics.json").read_text())
-    assert metrics["safety_hold"] == "wheel_drop" and metrics["acks"] == 0
     assert [h["cause"] for h in metrics["safety_holds"]] == ["wheel_drop"]
+    assert metrics["acks"] == 1 and metrics["safety_hold"] is None
+    assert metrics["faults_injected"] == {"wheel_drop": 1}
     from curio import log
 
     records = log.read(out / "log").records
@@ -256,9 +272,14 @@ def test_a_wheel_drop_on_the_fake_is_reported_as_a_drop_to_passive(tmp_path):
     first = np.flatnonzero(records["passive_drop"])[0]
     assert records["wheel_drop"][first] and records["sensors/oi_mode"][first] == 1
     held = np.flatnonzero(records["safety_hold"])
-    # no command reached the wheels (the first held cycle may have sent one as the hold began)
+    codes = log.read(out / "log").meta["safety_hold_codes"]
+    assert {codes[c] for c in records["safety_hold"][held]} == {"wheel_drop"}  # the cause
+    # no command reached the wheels while held (the first held cycle may have sent one as the
+    # hold began), and after the acknowledgement commands drove again in Safe
     assert len(held) > 1 and records["stopped"][held[1:]].all()
-    assert json.loads((out / "metrics.json").read_text())["faults_injected"] == {"wheel_drop": 1}
+    after = np.arange(held[-1] + 1, len(records["cycle"]))
+    assert len(after) and not records["stopped"][after].all()
+    assert (records["sensors/oi_mode"][after] == 2).any()
 
 
 class _Terminal:
