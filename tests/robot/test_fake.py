@@ -243,7 +243,10 @@ def test_the_camera_renders_the_pen_only_while_listened_to(robot, port):
     later = cam.latest()
     elapsed = time.monotonic() - t0
     assert later.seq > seq0 and not np.array_equal(later.image, frame.image)
-    assert later.seq - seq0 <= fake.CAMERA_FPS * elapsed + 1  # at most 30 frames a second
+    # at most 30 frames a second, by the frames' own times (the test's clock starts whenever
+    # this process first got to look, late on a loaded machine); one more for a render's length
+    assert later.seq - seq0 <= fake.CAMERA_FPS * (later.t - frame.t) + 2
+    assert later.t - frame.t <= elapsed + (t0 - frame.t)
     cam.close()
     watcher = robot.camera()  # not started: reads without asking for frames
     time.sleep(0.1)
