@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+import os
 import queue
 import signal
 import sys
@@ -74,7 +75,10 @@ class RobotConfig:
       checkpoint_keep: how many checkpoints to keep.
       startup_timeout_s: how long to wait for the first sensor and camera frames.
       camera_stale_s: a camera frame older than this stops the wheels, s (a webcam gives a
-        frame every 33 ms; 1 s is 30 missed frames).
+        frame every 33 ms: the default is two of its frame periods, so one late frame holds
+        nothing and a frozen or dead camera holds the wheels within about 70 ms).
+      latch_s: the driver process stops the wheels when no command has come from the agent
+        within this long, s (90 ms: three cycles), whatever the agent's process is doing.
       image_height, image_width: the camera frames handed to the agent (seed A: 120 × 160).
       seed: the run's key: the agent's pixels and its behaviours' draws.
     """
@@ -89,29 +93,59 @@ class RobotConfig:
     checkpoint_every_s: float = 300.0
     checkpoint_keep: int = 2
     startup_timeout_s: float = 20.0
-    camera_stale_s: float = 1.0
+    camera_stale_s: float = 0.067
+    latch_s: float = 0.09
     image_height: int = 120
     image_width: int = 160
     seed: int = 0
 
 
-# allowed ranges of the [robot] numbers (low, high), None for no bound
+# the driver's safety holds, as the log codes them (`safety_hold`: 0 none, 1 + the index here)
+SAFETY_HOLDS = ("cliff", "wheel_drop", "passive_drop")
+
+# allowed ranges of the [robot] numbers (low, high), None for no bound. The ones that decide how
+# long the wheels may go on after a fault are safety limits that no config can lift: every stop
+# comes within STOP_LIMIT_S (the products watchdog_cycles·period and overrun_limit·period are
+# checked too, by `check_stop_limits`), and the defaults within about 100 ms.
+STOP_LIMIT_S = 0.5  # the longest any fault may drive on before its stop is sent: far under 1 s
 ROBOT_RANGES: dict[str, tuple] = {
-    "period": (0.005, 0.5),
-    "watchdog_cycles": (1, 100),
-    "overrun_limit": (1, 10_000),
-    "watchdog_poll": (0.0005, 0.05),
-    "restop_interval": (0.01, 10.0),
+    "period": (0.005, 0.1),
+    "watchdog_cycles": (1, 10),
+    "overrun_limit": (1, 10),
+    "watchdog_poll": (0.0005, 0.01),
+    "restop_interval": (0.01, 0.25),
+    "latch_s": (0.02, STOP_LIMIT_S),
     "curious_after_s": (0.0, None),
     "log_chunk_records": (1, 100_000),
     "checkpoint_every_s": (0.0, None),
     "checkpoint_keep": (1, 1000),
     "startup_timeout_s": (0.1, 600.0),
-    "camera_stale_s": (0.05, 600.0),
+    "camera_stale_s": (0.02, STOP_LIMIT_S),
     "image_height": (1, 4096),
     "image_width": (1, 4096),
     "seed": (0, 2**31 - 1),
 }
+
+
+def check_stop_limits(config: RobotConfig, path="<config>") -> None:
+    """Refuse a [robot] table under which a fault could drive on for more than STOP_LIMIT_S.
+
+    Raises:
+      ValueError: naming the file, the keys and the limit.
+    """
+    for key in ("watchdog_cycles", "overrun_limit"):
+        value = getattr(config, key)
+        if value * config.period > STOP_LIMIT_S + 1e-9:
+            raise ValueError(
+                f"{path}: robot.{key} = {value} at robot.period = {config.period} lets the "
+                f"wheels drive on for {value * config.period:.3f} s after a fault; "
+                f"robot.{key} · robot.period must be at most {STOP_LIMIT_S} s (a safety limit)"
+            )
+    if config.watchdog_poll >= config.period:
+        raise ValueError(
+            f"{path}: robot.watchdog_poll = {config.watchdog_poll} must be shorter than "
+            f"robot.period = {config.period}"
+        )
 
 
 class Schedule:
@@ -167,7 +201,7 @@ class Schedule:
 
 
 # s between the watchdog's looks at the camera: its limit is a second, and a look may copy a frame
-_CAMERA_LOOK = 0.05
+_CAMERA_LOOK = 0.01
 
 
 class Watchdog:
@@ -219,6 +253,7 @@ class Watchdog:
         self.stale_stops = 0
         self.stops: list[tuple[float, str]] = []  # (time, reason) of every hold that stopped
         self.signalled: int | None = None  # the signal received, set from a handler
+        self.signal_t: float | None = None  # when it was received
         self._beat: float | None = None
         self._last_stop = -np.inf
         self._stop_thread = threading.Event()
@@ -255,8 +290,9 @@ class Watchdog:
         with self.lock:
             if self.reasons:
                 return False
-            self.link.drive(left, right)
-            return True
+            # a link that knows its command will not reach the wheels says so (False): the
+            # driver's holds, a port that is down
+            return self.link.drive(left, right) is not False
 
     def check(self, now: float | None = None) -> None:
         """One look at the sensor and camera data's age, the loop's heartbeat and the signal
@@ -470,6 +506,8 @@ class Loop:
         self._ckpt_last = -1
         self._mode: str | None = None
         self._warm = False
+        self._safety: str | None = None
+        self.safety_holds: list[dict] = []  # {cause, cycle, t} of each safety hold the driver began
 
     # --- what other threads may call -----------------------------------------------------
 
@@ -495,7 +533,11 @@ class Loop:
             "overruns": self.summary.overruns,
             "parse_errors": stats.parse_errors,
             "reconnects": stats.reconnects,
-            "holding": sorted(self.watchdog.reasons),
+            "holding": sorted(
+                set(self.watchdog.reasons)
+                | {f"driver:{h}" for h in getattr(self.link, "holding", ()) if h != "latch"}
+            ),
+            "safety_hold": getattr(self.link, "safety_hold", None),
         }
 
     # --- the cycle ----------------------------------------------------------------------
@@ -560,6 +602,7 @@ class Loop:
             def on_signal(signum, frame):
                 # only flags here: the watchdog thread stops the wheels within a poll, and
                 # this handler can never wait on a lock the interrupted code holds
+                self.watchdog.signal_t = self.clock()
                 self.watchdog.signalled = signum
                 self._stop.set()
 
@@ -639,16 +682,37 @@ class Loop:
             self.state = self.not_taken(self.state)
         safety = self.safety(sensors.values)
         mode = safety["oi_mode"]
-        dropped = self._mode in ("safe", "full") and mode == "passive"
-        if dropped:
-            summary.passive_drops += 1
+        hold = getattr(self.link, "safety_hold", None)
+        if hasattr(self.link, "safety_hold"):
+            # the driver decides (it knows the Passive of its own handshake after a reconnect
+            # is no drop): a drop is the cycle its safety hold begins
+            dropped = hold is not None and hold != self._safety
+            causes = [hold] if hold in ("wheel_drop", "cliff") else ["no wheel drop or cliff"]
+        else:
+            dropped = self._mode in ("safe", "full") and mode == "passive"
             causes = [n for n in ("wheel_drop", "cliff") if safety[n]] or ["no wheel drop or cliff"]
+        if dropped:
+            was = self._mode if self._mode in ("safe", "full") else "safe"
+            summary.passive_drops += 1
             print(
-                f"curio robot: cycle {self.cycle}: the OI dropped from {self._mode} to passive "
+                f"curio robot: cycle {self.cycle}: the OI dropped from {was} to passive "
                 f"({', '.join(causes)}); it ignores Drive Direct until put back in Safe",
                 file=self.err,
             )
         self._mode = mode
+        if hold is not None and hold != self._safety:
+            self.safety_holds.append({"cause": hold, "cycle": self.cycle, "t": start})
+            print(
+                f"\ncurio robot: cycle {self.cycle}: the wheels are held after a {hold}; nothing "
+                "drives until the operator acknowledges (the key r in the live view, or "
+                f"kill -USR1 {os.getpid()})",
+                file=self.err,
+            )
+        elif hold is None and self._safety is not None:
+            print(
+                f"\ncurio robot: cycle {self.cycle}: the {self._safety} hold ended", file=self.err
+            )
+        self._safety = hold
         record: dict[str, Any] = {
             "cycle": np.int64(self.cycle),
             "t": np.float64(start),
@@ -669,6 +733,8 @@ class Loop:
         record["wheel_drop"] = np.bool_(safety["wheel_drop"])
         record["cliff"] = np.bool_(safety["cliff"])
         record["passive_drop"] = np.bool_(dropped)
+        # 0 none, else 1 + its index in SAFETY_HOLDS (the cause, also in meta.json)
+        record["safety_hold"] = np.int8(SAFETY_HOLDS.index(hold) + 1 if hold in SAFETY_HOLDS else 0)
         for name, value in info._asdict().items():
             if isinstance(value, dict):
                 for k, v in value.items():
@@ -676,6 +742,17 @@ class Loop:
             else:
                 record[name] = np.asarray(value)
         self.writer.append(record)
+        # a log that cannot be written (a full disk): nothing the robot does would be recorded
+        failing = bool(getattr(self.writer, "failing", False))
+        if failing and "log" not in self.watchdog.reasons:
+            self.watchdog.hold("log")
+            print(
+                f"\ncurio robot: cycle {self.cycle}: the log cannot be written (a full disk?); "
+                "the wheels are held until a chunk is written again",
+                file=self.err,
+            )
+        elif not failing and "log" in self.watchdog.reasons:
+            self.watchdog.release("log")
         if self._trainer_queue is not None:
             try:
                 self._trainer_queue.put_nowait((self.cycle, obs, command, info))

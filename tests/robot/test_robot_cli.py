@@ -10,8 +10,10 @@ import json
 import math
 import os
 import pathlib
+import signal
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -40,10 +42,22 @@ def test_the_shipped_config_is_seed_as_agent_and_a_30_ms_robot():
     [
         ("[world]\nx = 1\n", r"unknown section \[world\]"),
         ("[robot]\nperiod_ms = 30\n", r"robot.period_ms is not a known key"),
-        ("[robot]\nperiod = 0.0\n", r"robot.period = 0.0 is out of range \[0.005, 0.5\]"),
+        ("[robot]\nperiod = 0.0\n", r"robot.period = 0.0 is out of range \[0.005, 0.1\]"),
+        # the safety limits of issue 17 (every stop within 0.5 s), which no config lifts
+        ("[robot]\nperiod = 0.5\n", r"robot.period = 0.5 is out of range \[0.005, 0.1\]"),
+        ("[robot]\nwatchdog_cycles = 100\n", r"robot.watchdog_cycles = 100 is out of range"),
+        ("[robot]\noverrun_limit = 10000\n", r"robot.overrun_limit = 10000 is out of range"),
+        ("[robot]\nperiod = 0.1\nwatchdog_cycles = 6\n", r"robot.watchdog_cycles = 6 at robot"),
+        ("[robot]\nperiod = 0.1\noverrun_limit = 8\n", r"robot.overrun_limit · robot.period"),
+        ("[robot]\nlatch_s = 2.0\n", r"robot.latch_s = 2.0 is out of range \[0.02, 0.5\]"),
+        ("[robot]\ncamera_stale_s = 1.0\n", r"robot.camera_stale_s = 1.0 is out of range"),
+        ("[robot]\nrestop_interval = 10.0\n", r"robot.restop_interval = 10.0 is out of range"),
         ("[robot]\nwatchdog_cycles = 2.5\n", r"robot.watchdog_cycles must be an integer"),
         ("[robot]\nperiod = true\n", r"robot.period must be a number"),
-        ("[robot]\nperiod = 0.01\nwatchdog_poll = 0.02\n", r"watchdog_poll = 0.02 must be short"),
+        (
+            "[robot]\nperiod = 0.005\nwatchdog_poll = 0.008\n",
+            r"watchdog_poll = 0.008 must be short",
+        ),
         ("[agent]\nlam = 1.5\n", r"agent.lam = 1.5 is out of range \[0.0, 1.0\]"),
         ("[agent]\nunsigned_surprise = 1\n", r"agent.unsigned_surprise must be true or false"),
         ("[robot\n", r"cannot read the config"),
@@ -82,6 +96,39 @@ def test_arguments_are_checked_before_anything_starts(tmp_path, capsys):
     assert not (out / "log").exists()  # nothing started, nothing written
 
 
+def test_out_on_a_file_is_a_clear_error_and_a_failed_start_leaves_nothing(tmp_path, capsys):
+    (tmp_path / "file").write_text("mine")
+    for out in (tmp_path / "file", tmp_path / "file" / "run"):
+        code = curio_cli.main(["robot", "--port", "fake", "--out", str(out), "--duration", "1"])
+        assert code == 2 and "is a file, not a directory" in capsys.readouterr().err
+    assert (tmp_path / "file").read_text() == "mine"
+    # no such camera: the start fails after writing config.toml; it is gone, so a retry runs
+    out = tmp_path / "run"
+    argv = ["robot", "--port", "/nonexistent/tty", "--camera", str(tmp_path / "no.avi")]
+    for _ in range(2):
+        code = curio_cli.main([*argv, "--out", str(out), "--quiet"])
+        err = capsys.readouterr().err
+        assert code == 1 and "cannot open camera" in err and "already holds" not in err
+        assert not any(out.iterdir())
+
+
+def test_ctrl_c_before_the_loop_runs_ends_with_one_line_and_leaves_nothing(
+    tmp_path, capsys, monkeypatch
+):
+    from curio.robot import fake
+
+    def interrupted(*args, **kwargs):  # Ctrl-C while the fake starts (or the agent compiles)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(fake, "spawn", interrupted)
+    out = tmp_path / "run"
+    code = curio_cli.main(["robot", "--port", "fake", "--out", str(out), "--quiet"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 130 and err[-1] == "curio robot: interrupted; the wheels are stopped"
+    assert not any("Traceback" in line for line in err)
+    assert not any(out.iterdir())  # and a retry is not blocked
+
+
 def test_a_used_out_directory_is_refused_and_kept(tmp_path, capsys):
     out = tmp_path / "run"
     (out / "log").mkdir(parents=True)
@@ -118,7 +165,7 @@ def test_the_robot_module_imports_only_the_standard_library_at_its_top():
 
 def test_end_to_end_on_the_fake_create_with_every_fault(tmp_path):
     out = tmp_path / "run"
-    duration = float(os.environ.get("CURIO_ROBOT_E2E_S", "12"))
+    duration = float(os.environ.get("CURIO_ROBOT_E2E_S", "13"))
     command = [
         sys.executable,
         "-m",
@@ -144,6 +191,20 @@ def test_end_to_end_on_the_fake_create_with_every_fault(tmp_path):
     assert metrics["reconnects"] >= 1 and metrics["stale_stops"] >= 1
     assert metrics["parse_errors"] >= 1  # noise, bad checksums and dropped bytes were seen
     assert isinstance(metrics["max_stop_latency_ms"], float)
+    # a stop reached the fake's wheels after every fault the run met (how soon, about 30–95 ms
+    # unloaded, is the bench's and the soak's to report: tests never assert on wall-clock time)
+    stops = metrics["stop_latency_ms"]
+    assert {"stale_sensors", "port_outage", "dead_camera", "agent_hang"} <= set(stops), stops
+    for cause, s in stops.items():
+        assert s["count"] >= 1 and s["never_stopped"] == 0, (cause, s)
+        assert s["max"] is not None and s["max"] >= 0, (cause, s)
+    # the injected disconnect (0.5 s) is among them; a write that timed out on a loaded machine
+    # also drops and reopens the port, a short outage of its own
+    assert max(metrics["port_outages_ms"]) >= 500
+    # a reconnect's Start is no drop to Passive: nothing held the wheels for the operator
+    assert metrics["safety_hold"] is None and metrics["safety_holds"] == []
+    assert metrics["log_lost"]["appended"] == metrics["log_lost"]["read_back"]
+    assert metrics["log_lost"]["gaps"] == [] and metrics["driver_restarts"] == 0
     for key in ("cycle_period_ms", "compute_ms"):
         assert set(metrics[key]) == {"p50", "p99", "max"}
         assert 0 < metrics[key]["p50"] <= metrics[key]["p99"] <= metrics[key]["max"]
@@ -175,21 +236,48 @@ def test_end_to_end_on_the_fake_create_with_every_fault(tmp_path):
     assert replay.replay(tr, agent.horde, agent.pi, engine="exact").max_delta_error == 0.0
 
 
-def test_a_wheel_drop_on_the_fake_is_reported_as_a_drop_to_passive(tmp_path):
+def test_a_wheel_drop_holds_the_wheels_until_the_operator_acknowledges(tmp_path):
     out = tmp_path / "run"
     command = [sys.executable, "-m", "curio.cli", "robot", "--port", "fake", "--faults"]
     command += ["wheel_drop", "--duration", "4", "--out", str(out), "--quiet"]
-    proc = subprocess.run(command, capture_output=True, text=True, cwd=ROOT, timeout=300)
-    assert proc.returncode == 0, proc.stderr[-4000:]
-    assert "dropped from safe to passive (wheel_drop)" in proc.stderr
-    assert "1 drops to Passive" in proc.stderr
+    proc = subprocess.Popen(command, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    lines = []
+    try:
+        for line in proc.stderr:
+            lines.append(line)
+            if "the wheels are held after a wheel_drop" in line:
+                time.sleep(0.4)  # the robot back on the floor (the fault lasts 0.2 s)
+                os.kill(proc.pid, signal.SIGUSR1)  # the operator acknowledges
+                break
+        lines += proc.stderr.read().splitlines(keepends=True)
+        proc.wait(300)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    stderr = "".join(lines)
+    assert proc.returncode == 0, stderr[-4000:]
+    assert "dropped from safe to passive (wheel_drop)" in stderr
+    assert "1 drops to Passive" in stderr
+    assert "the operator acknowledged the wheel_drop hold; re-arming" in stderr
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert [h["cause"] for h in metrics["safety_holds"]] == ["wheel_drop"]
+    assert metrics["acks"] == 1 and metrics["safety_hold"] is None
+    assert metrics["faults_injected"] == {"wheel_drop": 1}
     from curio import log
 
     records = log.read(out / "log").records
     assert records["passive_drop"].sum() == 1
     first = np.flatnonzero(records["passive_drop"])[0]
     assert records["wheel_drop"][first] and records["sensors/oi_mode"][first] == 1
-    assert json.loads((out / "metrics.json").read_text())["faults_injected"] == {"wheel_drop": 1}
+    held = np.flatnonzero(records["safety_hold"])
+    codes = log.read(out / "log").meta["safety_hold_codes"]
+    assert {codes[c] for c in records["safety_hold"][held]} == {"wheel_drop"}  # the cause
+    # no command reached the wheels while held (the first held cycle may have sent one as the
+    # hold began), and after the acknowledgement commands drove again in Safe
+    assert len(held) > 1 and records["stopped"][held[1:]].all()
+    after = np.arange(held[-1] + 1, len(records["cycle"]))
+    assert len(after) and not records["stopped"][after].all()
+    assert (records["sensors/oi_mode"][after] == 2).any()
 
 
 class _Terminal:
