@@ -27,6 +27,7 @@ __all__ = [
     "QUIT_KEY",
     "STOP",
     "STOP_KEY",
+    "Keyboard",
     "TeleopConfig",
     "TeleopInfo",
     "TeleopState",
@@ -161,3 +162,28 @@ def terminal_keys() -> Iterator[str]:
             yield ch.lower()
     finally:
         termios.tcsetattr(fd, termios.TCSADRAIN, saved)
+
+
+class Keyboard:
+    """The keyboard agent behind the agents' protocol (`curio.agents.base.Agent`): the pending
+    key is posted into its state by the shell's key thread; `act` takes it at the next decision.
+
+    Args:
+      config: how keys drive the wheels.
+    """
+
+    def __init__(self, config: TeleopConfig = TeleopConfig()):
+        self.config = config
+        self._step = make_step(config)
+
+    def init(self, key=None, obs=None) -> TeleopState:
+        """At rest, no key pending (the key and the observation are not needed)."""
+        return init()
+
+    def act(self, state: TeleopState, obs, key):
+        """`(state, command, info)` for one cycle: see `make_step`."""
+        return self._step(state, obs, key)
+
+    def not_taken(self, state: TeleopState) -> TeleopState:
+        """The wheels were held this cycle."""
+        return not_taken(state)

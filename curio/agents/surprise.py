@@ -1,9 +1,10 @@
 """Seed A's agent: two GVFs, their surprise, and the behaviour it steers, as one pure step.
 
-`agent.step(agent_state, obs, key) -> (agent_state, command, info)` builds the features from a
-Create observation (the simulated worlds' or the robot shell's), updates the horde on the
-transition that ends with this observation, and picks the next action with the non-reactive or
-the curious behaviour; the command is a Drive Direct [left, right] in m/s.
+`agent.act(agent_state, obs, key) -> (agent_state, command, info)` (the protocol of
+`curio.agents.base.Agent`) builds the features from a Create observation (the simulated worlds'
+or the robot shell's), updates the horde on the transition that ends with this observation, and
+picks the next action with the non-reactive or the curious behaviour; the command is a Drive
+Direct [left, right] in m/s.
 """
 
 from __future__ import annotations
@@ -197,8 +198,8 @@ class SurpriseAgent:
       >>> from curio import envs
       >>> env, agent = envs.Pen(), SurpriseAgent(AgentConfig())
       >>> s = env.reset(jax.random.PRNGKey(0))
-      >>> a = agent.init(s.obs, jax.random.PRNGKey(1))
-      >>> a, command, info = jax.jit(agent.step)(a, s.obs, jax.random.PRNGKey(2))
+      >>> a = agent.init(jax.random.PRNGKey(1), s.obs)
+      >>> a, command, info = jax.jit(agent.act)(a, s.obs, jax.random.PRNGKey(2))
       >>> command.shape, info.z.shape
       ((2,), (2,))
 
@@ -267,7 +268,7 @@ class SurpriseAgent:
         bump = jnp.any(jnp.asarray(obs["bump"])).astype(jnp.float32)
         return trace, x, jnp.stack([current, jnp.float32(1.0), bump])
 
-    def init(self, obs, key, *, curious: bool = False) -> AgentState:
+    def init(self, key, obs, *, curious: bool = False) -> AgentState:
         """The agent before its first action, having seen `obs`; `key` draws its pixels."""
         c = self.config
         image_shape = jnp.shape(obs["image"])
@@ -307,7 +308,7 @@ class SurpriseAgent:
         """
         return state._replace(mu=jnp.full_like(state.mu, jnp.nan))
 
-    def step(self, state: AgentState, obs, key) -> tuple[AgentState, jax.Array, AgentInfo]:
+    def act(self, state: AgentState, obs, key) -> tuple[AgentState, jax.Array, AgentInfo]:
         """Learn from the transition ending in `obs`, then choose the next command.
 
         Args:

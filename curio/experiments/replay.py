@@ -465,13 +465,13 @@ def simulate_log(
     key = jax.random.PRNGKey(seed)
     k_env, k_agent, k_run = jax.random.split(key, 3)
     ws = env.reset(k_env)
-    astate = agent.init(ws.obs, k_agent)
+    astate = agent.init(k_agent, ws.obs)
 
     @jax.jit
     def run(carry, keys):
         def step(c, k):
             ws, a = c
-            a, command, info = agent.step(a, ws.obs, k)
+            a, command, info = agent.act(a, ws.obs, k)
             ws = env.step(ws, command)
             return (ws, a), info
 

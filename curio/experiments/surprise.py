@@ -202,7 +202,7 @@ def _make(config: SurpriseConfig):
 
     def init(key):
         state = env.reset(jax.random.fold_in(key, 0))
-        return state, agent.init(state.obs, jax.random.fold_in(key, 2))
+        return state, agent.init(jax.random.fold_in(key, 2), state.obs)
 
     def one_step(carry, t, key, control):
         state, astate = carry
@@ -214,7 +214,7 @@ def _make(config: SurpriseConfig):
         # step t's record: the transition that ends in this observation, and the action taken
         bump = jnp.any(state.obs["bump"])
         world = state.pipeline_state  # the state this step's observation was read from
-        astate, command, info = agent.step(astate, state.obs, k_step)
+        astate, command, info = agent.act(astate, state.obs, k_step)
         state = env.step(state, command)
         out = (info.z, info.rupee, info.policy, info.action, kg, bump, info.prediction[ROTATION])
         return (state, astate), (out, world)

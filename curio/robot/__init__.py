@@ -1,6 +1,6 @@
 """The robot shell: the impure code that runs curio's jitted agent on an iRobot Create.
 
-It moves bytes and frames into and out of `agent.step` on a 30 ms clock, and knows nothing of how
+It moves bytes and frames into and out of `agent.act` on a 30 ms clock, and knows nothing of how
 a learner learns. Modules (imported on use, so that `import curio.robot` stays light):
 
 - `types`: the records that pass between the shell's threads (`SensorFrame`, `Frame`, `LinkStats`).

@@ -532,10 +532,11 @@ def _run_prepared(
         if teleop:
             drive = keyboard.TeleopConfig()
             meta.update(mode="teleop", **dataclasses.asdict(drive))
-            step = make_step(keyboard.make_step(drive), key)
+            agent = keyboard.Keyboard(drive)
+            step = make_step(agent.act, key)
             demo = log.Writer(out / "demo", meta, chunk_records=8)  # about 1 s of decisions
             extra = dict(
-                checkpointer=None, not_taken=keyboard.not_taken, trainer=teleop_shell.recorder(demo)
+                checkpointer=None, not_taken=agent.not_taken, trainer=teleop_shell.recorder(demo)
             )
         else:
             agent = SurpriseAgent(config.agent)
@@ -544,7 +545,7 @@ def _run_prepared(
             def prepare(state, cycle):
                 return state._replace(curious_mode=cycle >= curious_start)
 
-            step = make_step(agent.step, jax.random.fold_in(key, 1), prepare=prepare)
+            step = make_step(agent.act, jax.random.fold_in(key, 1), prepare=prepare)
             meta.update(
                 gvf_names=list(agent.horde.names),
                 signal_names=list(SIGNALS),
@@ -568,10 +569,7 @@ def _run_prepared(
         )
         loop.wait_ready(rc.startup_timeout_s)
         obs, _, _ = loop.observation()
-        if teleop:
-            loop.state = keyboard.init()
-        else:
-            loop.state = agent.init(obs, jax.random.fold_in(key, 0))
+        loop.state = agent.init(jax.random.fold_in(key, 0), obs)
         if not teleop:
             # the first cycle learns from the transition out of these features: `curio replay`
             # reads them to rerun the log exactly

@@ -2,7 +2,7 @@
 
 One cycle: take the newest sensor frame and the newest camera frame (never waiting for
 either), build the observation the simulated worlds give (`oi.observation` plus `image`), call
-the jitted `agent.step` once, send its Drive Direct unless the watchdog holds the wheels, and
+the jitted `agent.act` once, send its Drive Direct unless the watchdog holds the wheels, and
 hand the cycle's record to the log writer. Cycles start on absolute deadlines t₀ + k·period
 (`time.monotonic`), so the period does not drift; a cycle that ends past the next deadline is
 an overrun, and the schedule is re-anchored at that moment rather than bursting through the

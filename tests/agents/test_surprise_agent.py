@@ -23,12 +23,12 @@ def _run(config: AgentConfig):
 
     def run(key):
         state = ENV.reset(jax.random.fold_in(key, 0))
-        a = agent.init(state.obs, jax.random.fold_in(key, 1), curious=True)
+        a = agent.init(jax.random.fold_in(key, 1), state.obs, curious=True)
         a = a._replace(curious=behavior.curious_init(ROTATION))  # rotate first: ρ = 1, learning
 
         def body(carry, t):
             state, a = carry
-            a, command, info = agent.step(a, state.obs, jax.random.fold_in(key, t + 2))
+            a, command, info = agent.act(a, state.obs, jax.random.fold_in(key, t + 2))
             return (ENV.step(state, command), a), info
 
         return jax.lax.scan(body, (state, a), jnp.arange(STEPS))[1]
@@ -75,3 +75,11 @@ def test_the_prediction_is_the_horde_prediction_of_this_observation():
     assert (
         p[0] == 0 and p[1] < 0 and p[59] < -500
     )  # step 0 follows no rotation and np.all(np.asarray(DRAW.prediction[:60, ROTATION]) > 0)
+
+
+def test_both_agents_follow_the_agents_protocol():
+    from curio.agents import base, keyboard
+
+    assert isinstance(SurpriseAgent(AgentConfig()), base.Agent)
+    assert isinstance(keyboard.Keyboard(), base.Agent)
+    assert not isinstance(SurpriseAgent(AgentConfig()), base.LearningAgent)  # it learns in act

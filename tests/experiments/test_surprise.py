@@ -222,12 +222,12 @@ def test_agent_step_is_one_jitted_function_on_a_create_observation():
 
     env, agent = envs.Pen(), SurpriseAgent(AgentConfig())
     state = jax.jit(env.reset)(jax.random.PRNGKey(0))  # the world jitted, not op by op
-    a = agent.init(state.obs, jax.random.PRNGKey(1))
-    step = jax.jit(agent.step)
+    a = agent.init(jax.random.PRNGKey(1), state.obs)
+    step = jax.jit(agent.act)
     a2, command, info = step(a, state.obs, jax.random.PRNGKey(2))
     assert command.shape == (2,) and info.z.shape == (2,) and int(info.policy) == -1
     # each run draws its own pixels
-    other = agent.init(state.obs, jax.random.PRNGKey(5))
+    other = agent.init(jax.random.PRNGKey(5), state.obs)
     assert not np.array_equal(a.pixels.rows, other.pixels.rows)
     next_obs = jax.jit(env.step)(state, command).obs
     assert_compiles_once(

@@ -75,8 +75,8 @@ def test_the_surprise_agent_learns_nothing_from_a_cycle_that_was_not_carried_out
     model = oi.MODELS["create2"]
     values = {i: 0 for i in model.stream_ids} | {35: 2, 23: -250, 22: 15000}
     obs = oi.observation(values, model) | {"image": np.zeros((120, 160, 3), np.uint8)}
-    state = agent.init(obs, jax.random.PRNGKey(1))
-    step = jax.jit(agent.step)
+    state = agent.init(jax.random.PRNGKey(1), obs)
+    step = jax.jit(agent.act)
     for k in range(5):  # some learning, so the traces are not zero
         state, _, _ = step(state, obs, jax.random.PRNGKey(k))
     held = agent.not_taken(state)

@@ -497,9 +497,9 @@ def test_seed_as_agent_step_compiles_once_across_cycles():
     obs = oi.observation(values, model) | {"image": np.zeros((120, 160, 3), np.uint8)}
     agent = SurpriseAgent(AgentConfig())
     key = jax.random.PRNGKey(0)
-    state = agent.init(obs, key)
+    state = agent.init(key, obs)
     step = make_step(
-        agent.step, key, prepare=lambda s, c: s._replace(curious_mode=c >= 2)
+        agent.act, key, prepare=lambda s, c: s._replace(curious_mode=c >= 2)
     )  # the curious switch is traced, not a new compile
     jax.block_until_ready(step(state, obs, np.int32(0)))  # the loop's warm-up
     with count_compiles() as count:
