@@ -41,7 +41,7 @@ import numpy as np
 from curio.config import check_table, check_value
 from curio.models import actions as act
 from curio.models import dqn, replay
-from curio.models.learner import Learner, LearnerConfig, LearnerState
+from curio.models.learner import REWARDS, Learner, LearnerConfig, LearnerState
 from curio.models.networks import IMAGE_SHAPE
 
 __all__ = [
@@ -52,12 +52,16 @@ __all__ = [
     "PretrainConfig",
     "RoomsConfig",
     "WorldConfig",
+    "binomial_test",
+    "column_offsets",
     "demonstrator_action",
     "demonstrator_start",
+    "explorer_action",
     "load_config",
     "load_demonstrations",
     "run",
     "save_demonstrations",
+    "sensed_depth",
     "teleop",
     "z_test",
 ]
@@ -78,12 +82,20 @@ class WorldConfig:
       action_repeat: world steps per decision (the wheels keep their speeds in between).
       speed_step: an action's change of one wheel's speed, m/s.
       max_speed: the Create's limit, m/s.
+      fov: the webcam's horizontal field of view, rad (the paper does not give it).
     """
 
     dt: float = 0.03
     action_repeat: int = 4
     speed_step: float = 0.05
     max_speed: float = 0.5
+    fov: float = 1.047
+
+    def camera(self):
+        """The 64×64 grey webcam with this field of view."""
+        from curio.envs import camera as cam
+
+        return cam.Camera(height=64, width=64, channels=1, fov=self.fov)
 
     @property
     def decision_seconds(self) -> float:
@@ -105,6 +117,15 @@ class DemoConfig:
       files: tele-operation recordings added to the data: `.npz` files of `images` and
         `actions` (`curio rooms --teleop`), or the `demo/` directory of a drive on the robot
         shell (`curio robot --teleop`).
+      reactive: the demonstrator is the reactive wall follower (`explorer_action`), which
+        decides from the depth the frame shows and the wheel speeds; false: the waypoint
+        explorer (`demonstrator_action`), which acts on its pose and a hidden plan.
+      wall_distance: the wall follower's distance to the wall on its left, m.
+      opening_distance: a wall on the left farther than this is an opening it turns into, m.
+      arc_inner, arc_outer: its wheel speeds rounding an opening, m/s.
+      noise: probability that the action executed in a demonstration is drawn uniformly
+        instead of the demonstrator's; the demonstrator's own action is what is recorded, so
+        the data hold its corrections from the states the slips lead to.
     """
 
     worlds: int = 16
@@ -112,6 +133,12 @@ class DemoConfig:
     cruise_speed: float = 0.3
     turn_speed: float = 0.1
     files: tuple[str, ...] = ()
+    reactive: bool = False
+    wall_distance: float = 0.6
+    opening_distance: float = 1.1
+    arc_inner: float = 0.2
+    arc_outer: float = 0.4
+    noise: float = 0.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -244,12 +271,18 @@ _RANGES: dict[str, dict[str, tuple]] = {
         "action_repeat": (1, 100),
         "speed_step": (1e-3, 0.5),
         "max_speed": (0.01, 0.5),
+        "fov": (0.1, 3.0),
     },
     "demo": {
         "worlds": (1, 4096),
         "seconds": (0.0, None),
         "cruise_speed": (0.0, 0.5),
         "turn_speed": (0.0, 0.5),
+        "wall_distance": (0.2, 2.0),
+        "opening_distance": (0.3, 5.0),
+        "arc_inner": (0.0, 0.5),
+        "arc_outer": (0.0, 0.5),
+        "noise": (0.0, 1.0),
     },
     "pretrain": {
         "memories": (32, 10**6),
@@ -286,6 +319,7 @@ _RANGES: dict[str, dict[str, tuple]] = {
         "dream_epsilon": (0.0, 1.0),
         "speed_step": (1e-3, 0.5),
         "max_speed": (0.01, 0.5),
+        "novelty_memory": (1, 10**6),
     },
     "evaluation": {"runs": (1, 4096), "seconds": (0.0, None), "epsilon": (0.0, 1.0)},
 }
@@ -313,11 +347,29 @@ def load_config(path: str | pathlib.Path) -> RoomsConfig:
         if name not in allowed:
             raise ValueError(f"{path}: unknown section or key {name!r}; allowed: {allowed}")
     built: dict[str, Any] = {}
+    rewards = {}
+    for name in ("learner", "dream"):
+        table = dict(data.get(name, {}))
+        if "reward" in table:
+            rewards[name] = table.pop("reward")
+            if rewards[name] not in REWARDS:
+                raise ValueError(
+                    f"{path}: {name}.reward must be one of {list(REWARDS)}, got {rewards[name]!r}"
+                )
+            data = {**data, name: table}
     for name, cls in _SECTIONS.items():
-        built[name] = cls(**check_table(path, name, cls, data.get(name, {}), _RANGES[name]))
+        values = check_table(path, name, cls, data.get(name, {}), _RANGES[name])
+        if name == "learner" and "learner" in rewards:
+            values["reward"] = rewards["learner"]
+        try:
+            built[name] = cls(**values)
+        except ValueError as err:
+            raise ValueError(f"{path}: [{name}] {err}") from err
     dream_values = check_table(
         path, "dream", LearnerConfig, data.get("dream", {}), _RANGES["learner"]
     )
+    if "dream" in rewards:
+        dream_values["reward"] = rewards["dream"]
     dream_values.setdefault("dream_horizon", 5)
     if built["learner"].members < 2:
         dream_values.setdefault("members", 5)
@@ -328,6 +380,11 @@ def load_config(path: str | pathlib.Path) -> RoomsConfig:
             raise ValueError(
                 f"{path}: evaluation.policies: unknown policy {policy!r}; allowed: {POLICIES}"
             )
+    if "random" not in built["evaluation"].policies:
+        raise ValueError(
+            f"{path}: evaluation.policies must include 'random': every p-value is against the "
+            f"rate random shows, got {list(built['evaluation'].policies)}"
+        )
     for name, cfg in (("learner", built["learner"]), ("dream", dream)):
         if cfg.dream_horizon > 0 and cfg.members < 2:
             raise ValueError(
@@ -335,6 +392,12 @@ def load_config(path: str | pathlib.Path) -> RoomsConfig:
                 f"imagined reward is the ensemble's disagreement), got {cfg.members}"
             )
     world = built["world"]
+    if built["demo"].reactive and world.fov < math.radians(2 * _SIDE[1]) - 1e-3:
+        raise ValueError(
+            f"{path}: world.fov must be at least {math.radians(2 * _SIDE[1]):.3f} rad "
+            f"({2 * _SIDE[1]:.0f}°) with demo.reactive = true (the wall follower looks for the "
+            f"wall at {_SIDE[0]:.0f}–{_SIDE[1]:.0f}° to its left), got {world.fov}"
+        )
     for name, cfg in (("learner", built["learner"]), ("dream", dream)):
         if (cfg.speed_step, cfg.max_speed) != (world.speed_step, world.max_speed):
             raise ValueError(
@@ -461,19 +524,28 @@ def demonstrator_action(
     )
     # targets in steps, on even multiples of the step: at a target it steps one wheel up, to
     # an odd level, and straight back down, so an odd level says which way the next action goes
-    limit = 2 * jnp.floor(max_speed / (2 * speed_step) + 1e-6)
     cruise = 2 * jnp.round(cruise_speed / (2 * speed_step))
     turn = 2 * jnp.round(turn_speed / (2 * speed_step))
     outer = jnp.where(steer, 2.0, 0.0)
     left = jnp.where(spin, -side * turn, cruise + jnp.where(side < 0, outer, 0.0))
     right = jnp.where(spin, side * turn, cruise + jnp.where(side > 0, outer, 0.0))
-    goal = jnp.clip(jnp.stack([left, right]), -limit, limit)
+    return _towards(jnp.stack([left, right]), speeds, speed_step, max_speed), plan
+
+
+def _towards(goal: jax.Array, speeds: jax.Array, speed_step: float, max_speed: float):
+    """The action that moves the wheel speeds towards `goal` [2] (in even steps), int32 [].
+
+    It moves the wheel farther from its goal (the left if equally far); at the goal, or one
+    step above it on each wheel, it cycles (0,0) → left up → (1,0) → right up → (1,1) → left
+    down → (0,1) → right down → (0,0), so both wheels average half a step above the goal and
+    an odd level says which way the next action goes.
+    """
+    limit = 2 * jnp.floor(max_speed / (2 * speed_step) + 1e-6)
+    goal = jnp.clip(goal, -limit, limit)
     gap = goal - jnp.round(speeds / speed_step)
     wheel = jnp.where(jnp.abs(gap[1]) > jnp.abs(gap[0]), 1, 0)
     g = gap[wheel]
     action = (2 * wheel + jnp.where(g > 0, 0, 1)).astype(jnp.int32)
-    # at the target or one step above it on each wheel: the cycle (0,0) → left up → (1,0) →
-    # right up → (1,1) → left down → (0,1) → right down → (0,0), even on both wheels on average
     above = -gap  # 0 or 1 on each wheel inside the cycle
     in_cycle = jnp.all((above == 0) | (above == 1))
     cycle = jnp.where(
@@ -484,8 +556,114 @@ def demonstrator_action(
     # at the speed limit a wheel cannot step up: step it down instead
     cycle = jnp.where((cycle == 0) & (goal[0] >= limit), 1, cycle)
     cycle = jnp.where((cycle == 2) & (goal[1] >= limit), 3, cycle)
-    action = jnp.where(in_cycle, cycle, action).astype(jnp.int32)
-    return action, plan
+    return jnp.where(in_cycle, cycle, action).astype(jnp.int32)
+
+
+# --- the reactive demonstrator: a wall follower that acts on what the camera shows ----------------
+
+# the columns in which it looks for the wall on its left (degrees left of the heading)
+_SIDE = (40.0, 60.0)
+_WALL_TOLERANCE = 0.08  # m either side of wall_distance before it steers back
+_BLOCK = 0.45  # m: a wall this close in the body's path ahead makes it turn on the spot
+_LEAVE = 0.15  # m more clearance needed before a turn on the spot ends
+_BODY = 0.17 + 0.05  # m: the Create's radius and a margin, the half-width of its path
+_STEER = 2  # speed steps each wheel is off the cruise speed while steering back to the wall
+
+
+def column_offsets(camera) -> np.ndarray:
+    """Each column's ray angle from the heading, rad [W] (left, counter-clockwise, positive).
+
+    The same angles `camera.render` casts: αc = atan((W/2 − c − 0.5) / f).
+    """
+    w, f = camera.width, camera.focal_length
+    return np.arctan((w / 2 - np.arange(w) - 0.5) / f).astype(np.float32)
+
+
+def sensed_depth(pose: jax.Array, walls, camera) -> jax.Array:
+    """The distance to the wall each camera column sees from `pose`, m [W].
+
+    This is what the frame shows: column c's wall strip spans f·wall_height/d⊥ rows, with
+    d⊥ = d·cos αc, so the depth is read off the strip's height (capped at the camera's range).
+    """
+    from curio.envs import camera as cam
+
+    offsets = jnp.asarray(column_offsets(camera))
+    hit = cam.cast(pose[:2], pose[2] + offsets, walls)
+    return jnp.minimum(hit.distance, camera.max_distance)
+
+
+def explorer_action(
+    depth: jax.Array,
+    speeds: jax.Array,
+    offsets,
+    *,
+    cruise_speed: float = 0.3,
+    turn_speed: float = 0.2,
+    wall_distance: float = 0.6,
+    opening_distance: float = 1.1,
+    arc_inner: float = 0.2,
+    arc_outer: float = 0.4,
+    speed_step: float = 0.05,
+    max_speed: float = 0.5,
+) -> jax.Array:
+    """The reactive demonstrator's action: follow the wall on the left, seen by the camera.
+
+    From the depth d of each column at angle α (lateral distance d·sin α, forward d·cos α):
+
+    - **blocked**: a wall closer than 0.45 m ahead within the body's path (|d·sin α| <
+      0.22 m) → turn clockwise on the spot (±`turn_speed`), until 0.6 m are clear;
+    - **opening**: the nearest lateral distance seen 40–60° to the left is over
+      `opening_distance` (a doorway, or the corridor beyond a door) → round it on an arc,
+      wheels at (`arc_inner`, `arc_outer`);
+    - else hold the wall at `wall_distance` ± 0.08 m: steer away from or back to it (the
+      wheels two steps either side of `cruise_speed`), or drive straight.
+
+    A left-wall follower goes round every room whose door is on its left: along the corridor,
+    into each room, round it and out, and back along the other side. What it does is a
+    function of the frame (through the depths) and the speeds, which is all the Q-network sees,
+    so imitation can learn it and its labels stay right on states it never drove to itself.
+
+    Args:
+      depth: `sensed_depth` of the frame, m [W].
+      speeds: the current [left, right] m/s; a turn on the spot already under way (the
+        speeds opposite) goes on until the path is clear by the margin.
+      offsets: `column_offsets` of the camera, rad [W]; its field of view must reach 60°.
+      cruise_speed, turn_speed, wall_distance, opening_distance, arc_inner, arc_outer: its
+        settings (m/s, m).
+      speed_step, max_speed: the action set's.
+
+    Returns:
+      the action, int32 [].
+
+    Note:
+      curio's: the paper's demonstrations came from four people; this follower stands in for
+      a person who drives by what the camera shows. Speeds are rounded to even steps, at
+      which `_towards` cycles.
+    """
+    deg = np.degrees(np.asarray(offsets))
+    off = jnp.asarray(offsets)
+    forward, lateral = depth * jnp.cos(off), depth * jnp.sin(off)
+    in_path = (jnp.abs(lateral) < _BODY) & (forward > 0)
+    front = jnp.min(jnp.where(in_path, forward, 1e3))
+    side = jnp.asarray((deg >= _SIDE[0]) & (deg <= _SIDE[1]))
+    left = jnp.min(jnp.where(side, lateral, 1e3))
+    level = jnp.round(speeds / speed_step)
+    spinning = (level[0] > 0) & (level[1] < 0)
+    blocked = (front < _BLOCK) | (spinning & (front < _BLOCK + _LEAVE))
+    opening = ~blocked & (left > opening_distance)
+    near = ~blocked & ~opening & (left < wall_distance - _WALL_TOLERANCE)
+    far = ~blocked & ~opening & (left > wall_distance + _WALL_TOLERANCE)
+
+    def even(v):
+        return 2 * jnp.round(v / (2 * speed_step))
+
+    c, t = even(cruise_speed), even(turn_speed)
+    goal = jnp.stack([c, c])
+    goal = jnp.where(far, jnp.stack([c - _STEER, c + _STEER]), goal)
+    goal = jnp.where(near, jnp.stack([c + _STEER, c - _STEER]), goal)
+    goal = jnp.where(opening, jnp.stack([even(arc_inner), even(arc_outer)]), goal)
+    goal = jnp.where(blocked, jnp.stack([t, -t]), goal)
+    return _towards(goal, speeds, speed_step, max_speed)
 
 
 # --- tele-operation recordings ------------------------------------------------------------------
@@ -640,7 +818,7 @@ def teleop(
 
     config = config or RoomsConfig()
     w = config.world
-    env = envs.Rooms(dt=w.dt, fixed_start=True)
+    env = envs.Rooms(camera=w.camera(), dt=w.dt, fixed_start=True)
     reset, step = jax.jit(env.reset), jax.jit(env.step)
     state = reset(jax.random.PRNGKey(seed))
     speeds = jnp.zeros(2, jnp.float32)
@@ -720,8 +898,10 @@ class _Phases:
 
         self.config = config
         w = config.world
-        self.env_fixed = envs.Rooms(dt=w.dt, fixed_start=True)
-        self.env_random = envs.Rooms(dt=w.dt, fixed_start=False)
+        self.env_fixed = envs.Rooms(camera=w.camera(), dt=w.dt, fixed_start=True)
+        self.env_random = envs.Rooms(camera=w.camera(), dt=w.dt, fixed_start=False)
+        self._walls = jax.tree.map(jnp.asarray, self.env_fixed.layout.walls)
+        self._offsets = column_offsets(self.env_fixed.camera)
         self.learner = Learner(config.learner, streams=config.curiosity.worlds)
         self.dream_learner = Learner(config.dream_learner(), streams=config.curiosity.worlds)
         self._demo = jax.jit(self._collect_demo, static_argnums=1)
@@ -781,7 +961,28 @@ class _Phases:
         return state, speeds
 
     def _demo_action(self, pose, speeds, plan):
+        """The demonstrator's action at `pose` and `speeds`: (action int32 [], the new plan).
+
+        The reactive follower reads the depths the frame at `pose` shows and keeps `plan`
+        as it is; the waypoint explorer acts on the pose and its plan.
+        """
         d, w = self.config.demo, self.config.world
+        if d.reactive:
+            depth = sensed_depth(pose, self._walls, self.env_fixed.camera)
+            action = explorer_action(
+                depth,
+                speeds,
+                self._offsets,
+                cruise_speed=d.cruise_speed,
+                turn_speed=d.turn_speed,
+                wall_distance=d.wall_distance,
+                opening_distance=d.opening_distance,
+                arc_inner=d.arc_inner,
+                arc_outer=d.arc_outer,
+                speed_step=w.speed_step,
+                max_speed=w.max_speed,
+            )
+            return action, plan
         return demonstrator_action(
             pose,
             speeds,
@@ -834,8 +1035,22 @@ class _Phases:
         return batch, taken, entered
 
     def _collect_demo(self, key, decisions: int):
-        """The demonstrator in `demo.worlds` worlds from random poses: Batch of [W, T, ...]."""
-        batch, _, entered = self._drive(key, decisions, lambda k, t, image, speeds, label: label)
+        """The demonstrator in `demo.worlds` worlds from random poses: Batch of [W, T, ...].
+
+        With `demo.noise` > 0 a drawn action replaces the demonstrator's that often; the
+        batch records the demonstrator's action (its correction) at every state either way.
+        """
+        noise = self.config.demo.noise
+
+        def choose(k, t, image, speeds, label):
+            if noise <= 0:
+                return label
+            k_slip, k_action = jax.random.split(jax.random.fold_in(k, t))
+            slip = jax.random.uniform(k_slip, label.shape) < noise
+            random = jax.random.randint(k_action, label.shape, 0, act.NUM_ACTIONS)
+            return jnp.where(slip, random, label).astype(jnp.int32)
+
+        batch, _, entered = self._drive(key, decisions, choose)
         return batch, entered[-1]
 
     def _collect_relabelled(self, q_params, key, decisions: int):
@@ -923,8 +1138,9 @@ class _Phases:
                 next_speeds=new_speeds,
             )
             memory = replay.add(memory, step)
-            online = learner.reward(lstate.model, step)
+            online = learner.online_reward(lstate, step)
             lstate = learner.observe(lstate, online)
+            lstate = learner.remember(lstate, step)
             return (lstate, memory, new_states, new_speeds), jnp.mean(online)
 
         def update(c, t, key, fresh):
@@ -943,6 +1159,7 @@ class _Phases:
             speeds = jnp.where(reset, 0.0, speeds)
             rs = lstate.reward_std
             lstate = lstate._replace(reward_std=rs._replace(ret=jnp.where(reset, 0.0, rs.ret)))
+            lstate = learner.forget(lstate, reset)
             out = (info, online, entered)
             return (lstate, memory, states, speeds), out
 
@@ -1037,6 +1254,78 @@ def _runs_rooms(per_world: np.ndarray, reset_every: int) -> np.ndarray:
 
 def _concat(parts):
     return jax.tree.map(lambda *xs: np.concatenate([np.asarray(x) for x in xs]), *parts)
+
+
+def _imitate(ph: _Phases, state: LearnerState, memory, k_imit, *, progress=False, stage=None):
+    """Imitation updates, then the DAgger rounds: (state, losses [U], on-policy agreement).
+
+    `stage(name, state, on-policy agreement so far)`, if given, is called after the plain
+    updates and after each round.
+    """
+    pc, w = ph.config.pretrain, ph.config.world
+    state, imit_loss = ph._imitation(state, memory, k_imit, pc.imitation_updates)
+    if stage is not None:
+        stage("imitation", state, [])
+    imit_loss = [np.asarray(imit_loss)]
+    labelled = replay.init(pc.memories) if pc.dagger_rounds else None
+    on_policy: list[float] = []
+    dagger_keys = jax.random.split(jax.random.fold_in(k_imit, 1), max(pc.dagger_rounds, 1))
+    for r in range(pc.dagger_rounds):
+        k_drive, k_updates = jax.random.split(dagger_keys[r])
+        batch, taken = ph._relabel(state.q, k_drive, w.decisions(pc.dagger_seconds))
+        on_policy.append(float(jnp.mean(taken == batch.action)))
+        labelled = replay.add(labelled, batch)
+        state, loss = ph._dagger_updates(state, memory, labelled, k_updates, pc.dagger_updates)
+        imit_loss.append(np.asarray(loss))
+        _log(
+            progress,
+            f"DAgger round {r + 1}: the imitation policy agreed with the demonstrator on "
+            f"{on_policy[-1]:.3f} of the states it drove to; {pc.dagger_updates} updates",
+        )
+        if stage is not None:
+            stage(f"dagger_{r + 1}", state, list(on_policy))
+    return state, np.concatenate(imit_loss), on_policy
+
+
+def imitation_stages(config: RoomsConfig) -> dict[str, dict[str, Any]]:
+    """Imitation alone, evaluated after the plain updates and after each DAgger round.
+
+    The same demonstrations, keys and evaluation as `run` (the autoencoder is not trained:
+    imitation does not use it), plus `random` and `demonstrator` under the same keys.
+
+    Returns:
+      {stage: {"rooms": rooms entered per run [runs], "agreement": held-out agreement,
+      "on_policy": agreement on the states the policy drove to in the rounds so far}}, the
+      stages "random", "demonstrator", "imitation", "dagger_1", ….
+    """
+    config = _with_world_speeds(config)
+    ph = _Phases(config)
+    pc, w = config.pretrain, config.world
+    k_demo, k_init, _, k_imit, _, k_eval = jax.random.split(jax.random.PRNGKey(config.seed), 6)
+    demo, _ = ph._demo(k_demo, w.decisions(config.demo.seconds))
+    test, train = ph.split_demo(demo)
+    memory = replay.add(replay.init(pc.memories), train)
+    state = ph.learner.init(k_init)
+    out: dict[str, dict[str, Any]] = {}
+
+    def evaluate(name, kind, q_params):
+        k = jax.random.fold_in(k_eval, POLICIES.index(name))
+        entered, _ = ph.evaluator(kind)(q_params, k)
+        return np.sum(np.asarray(entered), -1).astype(int).tolist()
+
+    for name in ("random", "demonstrator"):
+        out[name] = {"rooms": evaluate(name, name, state.q), "agreement": 1.0, "on_policy": []}
+
+    def stage(name, st, on_policy):
+        agreement = ph.agreement(st.q, test) if test is not None else float("nan")
+        out[name] = {
+            "rooms": evaluate("imitation", "q", st.q),
+            "agreement": agreement,
+            "on_policy": on_policy,
+        }
+
+    _imitate(ph, state, memory, k_imit, stage=stage)
+    return out
 
 
 def run(
@@ -1138,24 +1427,7 @@ def run(
         f"{timings['pretrain_model']:.1f} s",
     )
     t0 = time.perf_counter()
-    state, imit_loss = ph._imitation(state, memory, k_imit, pc.imitation_updates)
-    imit_loss = [np.asarray(imit_loss)]
-    labelled = replay.init(pc.memories) if pc.dagger_rounds else None
-    on_policy: list[float] = []
-    dagger_keys = jax.random.split(jax.random.fold_in(k_imit, 1), max(pc.dagger_rounds, 1))
-    for r in range(pc.dagger_rounds):
-        k_drive, k_updates = jax.random.split(dagger_keys[r])
-        batch, taken = ph._relabel(state.q, k_drive, w.decisions(pc.dagger_seconds))
-        on_policy.append(float(jnp.mean(taken == batch.action)))
-        labelled = replay.add(labelled, batch)
-        state, loss = ph._dagger_updates(state, memory, labelled, k_updates, pc.dagger_updates)
-        imit_loss.append(np.asarray(loss))
-        _log(
-            progress,
-            f"DAgger round {r + 1}: the imitation policy agreed with the demonstrator on "
-            f"{on_policy[-1]:.3f} of the states it drove to; {pc.dagger_updates} updates",
-        )
-    imit_loss = np.concatenate(imit_loss)
+    state, imit_loss, on_policy = _imitate(ph, state, memory, k_imit, progress=progress)
     timings["pretrain_imitation"] = time.perf_counter() - t0
     n_test = ph.held_out_worlds
     agreement = {
@@ -1190,7 +1462,12 @@ def run(
         t0 = time.perf_counter()
         chunk = ph.curious_chunk(lrn)
         carry = (
-            start._replace(reward_std=lrn.init(k_init).reward_std, step=jnp.int32(0)),
+            start._replace(
+                reward_std=lrn.init(k_init).reward_std,
+                step=jnp.int32(0),
+                model_lag=start.model,
+                episodic_size=jnp.int32(0),
+            ),
             replay.init(cc.memories),
             fresh_worlds,
             jnp.zeros((cc.worlds, 2), jnp.float32),
@@ -1278,23 +1555,57 @@ def run(
     return metrics
 
 
+def binomial_test(successes: int, trials: int, p0: float) -> float:
+    """Exact one-sided binomial test: P(X ≥ successes) for X ~ Binomial(trials, p0).
+
+    The rooms a run enters are not independent trials (the paper's footnote 3 says so), so
+    read it as the z-test's exact counterpart under the same assumption, not as more.
+
+    >>> round(binomial_test(76, 96, 0.5), 12) < 1e-8
+    True
+    """
+    from scipy import stats
+
+    if trials < 1:
+        raise ValueError(f"trials must be at least 1, got {trials}")
+    return float(stats.binomtest(int(successes), int(trials), p0, alternative="greater").pvalue)
+
+
 def _rooms_entry(counts: np.ndarray, p0: float | None) -> dict[str, Any]:
-    """metrics.json's summary of rooms entered per run; the z-test only with a rate `p0`."""
+    """metrics.json's summary of rooms entered per run; the tests against random only with its
+    rate `p0`, and the paper's z against p = 0.5 always.
+
+    `p_value_vs_random` is the exact one-sided binomial test against `p0`; `z_vs_random` and
+    `p_z_vs_random` the z-test against it; `z_vs_half`, `p_z_vs_half` the paper's z-test
+    against 0.5. `sd` is the sample standard deviation over runs (`sd_ddof` = 1).
+    """
     c = np.asarray(counts)
     n = len(c)
     entry: dict[str, Any] = {
         "mean": float(c.mean()) if n else None,
         "sd": float(c.std(ddof=1)) if n > 1 else (0.0 if n else None),
+        "sd_ddof": 1,
         "runs": n,
         "p_value_vs_random": None,
         "z_vs_random": None,
+        "p_z_vs_random": None,
+        "z_vs_half": None,
+        "p_z_vs_half": None,
         "rate": float(c.sum() / (NUM_ROOMS * n)) if n else None,
         "per_run": c.astype(int).tolist(),
     }
-    if p0 is not None and n:
-        z, p = z_test(int(c.sum()), NUM_ROOMS * len(c), p0)
-        entry["p_value_vs_random"] = p
-        entry["z_vs_random"] = z if math.isfinite(z) else str(z)
+
+    def finite(z):
+        return z if math.isfinite(z) else str(z)
+
+    if n:
+        k, trials = int(c.sum()), NUM_ROOMS * n
+        z, p = z_test(k, trials, 0.5)
+        entry["z_vs_half"], entry["p_z_vs_half"] = finite(z), p
+        if p0 is not None:
+            entry["p_value_vs_random"] = binomial_test(k, trials, p0)
+            z, p = z_test(k, trials, p0)
+            entry["z_vs_random"], entry["p_z_vs_random"] = finite(z), p
     return entry
 
 
@@ -1313,7 +1624,12 @@ def _metrics(
 ):
     runs = config.evaluation.runs
     counts = {p: np.sum(r, axis=-1) for p, r in rooms.items()}
-    p0 = float(counts["random"].sum() / (NUM_ROOMS * runs)) if "random" in counts else 0.5
+    if "random" not in counts:
+        raise ValueError(
+            "evaluation.policies must include 'random': every p-value is against the rate "
+            f"random shows (got {sorted(counts)})"
+        )
+    p0 = float(counts["random"].sum() / (NUM_ROOMS * runs))
     out: dict[str, Any] = {"rooms": {p: _rooms_entry(c, p0) for p, c in counts.items()}}
     out["random_rate"] = p0
     out["paper_M_reached"] = {p: bool(v["mean"] >= 4.75) for p, v in out["rooms"].items()}
@@ -1322,8 +1638,7 @@ def _metrics(
     w, cc = config.world, config.curiosity
     same_length = cc.run_decisions == w.decisions(config.evaluation.seconds)
     out["rooms_while_learning"] = {
-        p: _rooms_entry(c, p0 if same_length and "random" in counts else None)
-        for p, c in learning_rooms.items()
+        p: _rooms_entry(c, p0 if same_length else None) for p, c in learning_rooms.items()
     }
     out["rooms_while_learning_seconds"] = cc.run_decisions * w.decision_seconds
 

@@ -34,7 +34,7 @@ from curio.models import reward as rw
 from curio.models.imitation import imitation_loss
 from curio.models.networks import Autoencoder, ForwardModel, QNetwork, to_float
 
-__all__ = ["Learner", "LearnerConfig", "LearnerState", "TrainInfo"]
+__all__ = ["REWARDS", "Learner", "LearnerConfig", "LearnerState", "TrainInfo"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -58,6 +58,15 @@ class LearnerConfig:
       dream_epsilon: ε of the imagined policy.
       speed_step: the action's speed change, m/s.
       max_speed: the wheels' limit, m/s.
+      reward: which intrinsic reward rₜ Q-learning maximises (each η/2 times):
+        "error", the paper's ‖φ(sₜ₊₁) − θ(φ(sₜ), aₜ)‖² (the members' mean);
+        "disagreement", the ensemble's variance Σ Var_k θₖ(φ(sₜ), aₜ) (Pathak et al. 2019);
+        "progress", the error of the models as they were up to `target_period` updates ago
+        minus their error now (learning progress, in the spirit of seed A's RUPEE);
+        "novelty", the squared distance from φ(sₜ₊₁) to the nearest code in an episodic
+        memory of this run's last `novelty_memory` codes (Savinov et al. 2019; Badia et al.
+        2020), emptied at every reset.
+      novelty_memory: codes the episodic memory holds.
     """
 
     code_size: int = 32
@@ -76,6 +85,22 @@ class LearnerConfig:
     dream_epsilon: float = 0.1
     speed_step: float = 0.05
     max_speed: float = 0.5
+    reward: str = "error"
+    novelty_memory: int = 256
+
+    def __post_init__(self):
+        if self.reward not in REWARDS:
+            raise ValueError(f"reward must be one of {REWARDS}, got {self.reward!r}")
+        if self.reward == "disagreement" and self.members < 2:
+            raise ValueError(
+                f"reward 'disagreement' needs an ensemble: members must be at least 2, "
+                f"got {self.members}"
+            )
+
+
+# the intrinsic rewards a learner can maximise: the paper's prediction error, and three that a
+# transition the models cannot learn does not pay for
+REWARDS = ("error", "disagreement", "progress", "novelty")
 
 
 class LearnerState(NamedTuple):
@@ -88,6 +113,9 @@ class LearnerState(NamedTuple):
     q_opt: Any  # optax state of the Q-network
     reward_std: rw.RunningStd  # running statistics of the intrinsic return
     step: jax.Array  # Q-learning updates so far, int32 []
+    model_lag: Any = None  # the curiosity module `target_period` updates ago ("progress")
+    episodic: Any = None  # this run's codes [M, n] ("novelty")
+    episodic_size: Any = None  # codes written this run, int32 [] (all M slots filled once ≥ M)
 
 
 class TrainInfo(NamedTuple):
@@ -151,6 +179,9 @@ class Learner:
             q_opt=self.q_tx.init(q),
             reward_std=rw.running_std_init(self.streams),
             step=jnp.int32(0),
+            model_lag=model,
+            episodic=jnp.zeros((self.config.novelty_memory, self.config.code_size), jnp.float32),
+            episodic_size=jnp.int32(0),
         )
 
     def modules(self, state: LearnerState) -> tuple[Autoencoder, ForwardModel, QNetwork]:
@@ -185,6 +216,47 @@ class Learner:
     def reward(self, model_params, batch: replay.Batch) -> jax.Array:
         """The raw intrinsic reward rₜ = η/2 ‖φ(sₜ₊₁) − θ(φ(sₜ), aₜ)‖² of each transition, [B]."""
         return self._losses(model_params, batch)[2]
+
+    def online_reward(self, state: LearnerState, batch: replay.Batch) -> jax.Array:
+        """The configured intrinsic reward (`LearnerConfig.reward`) of each transition, [B]."""
+        return self._reward(state, state.model, batch)
+
+    def _reward(self, state: LearnerState, model_params, batch: replay.Batch) -> jax.Array:
+        cfg = self.config
+        if cfg.reward == "error":
+            return self._losses(model_params, batch)[2]
+        cur = nnx.merge(self._model_def, model_params)
+        s, s_next = to_float(batch.image), to_float(batch.next_image)
+        z, z_next = cur.ae.encode(s), cur.ae.encode(s_next)
+        if cfg.reward == "disagreement":
+            r = rw.disagreement(cur.fm(z, batch.action, batch.next_speeds), cfg.eta)
+        elif cfg.reward == "progress":
+            then = self._losses(state.model_lag, batch)[2]
+            r = then - self._losses(model_params, batch)[2]
+        else:  # novelty
+            d2 = jnp.sum((z_next[:, None, :] - state.episodic[None]) ** 2, axis=-1)  # [B, M]
+            filled = jnp.arange(cfg.novelty_memory) < state.episodic_size  # all once full
+            nearest = jnp.min(jnp.where(filled[None], d2, jnp.inf), axis=-1)
+            r = 0.5 * cfg.eta * jnp.where(state.episodic_size > 0, nearest, 0.0)
+        return jax.lax.stop_gradient(r)
+
+    def remember(self, state: LearnerState, batch: replay.Batch) -> LearnerState:
+        """Add the codes of `batch`'s next frames to the episodic memory ("novelty" only)."""
+        if self.config.reward != "novelty":
+            return state
+        cur = nnx.merge(self._model_def, state.model)
+        codes = jax.lax.stop_gradient(cur.ae.encode(to_float(batch.next_image)))
+        m = self.config.novelty_memory
+        b = codes.shape[0]
+        slots = (state.episodic_size + jnp.arange(b)) % m  # a ring, oldest overwritten
+        return state._replace(
+            episodic=state.episodic.at[slots].set(codes),
+            episodic_size=(state.episodic_size + b).astype(jnp.int32),
+        )
+
+    def forget(self, state: LearnerState, reset) -> LearnerState:
+        """Empty the episodic memory where `reset` (bool []): a new run begins."""
+        return state._replace(episodic_size=jnp.where(reset, 0, state.episodic_size))
 
     def observe(self, state: LearnerState, reward: jax.Array) -> LearnerState:
         """Fold one on-line step's rewards, one per stream [streams], into the running std."""
@@ -258,6 +330,8 @@ class Learner:
         (_, (ae_loss, fm_loss, reward, z)), m_grads = jax.value_and_grad(model_loss, has_aux=True)(
             state.model
         )
+        if cfg.reward != "error":
+            reward = self._reward(state, state.model, batch)
         z = jax.lax.stop_gradient(z)
         y = dqn.td_target(
             reward / scale,
@@ -306,7 +380,16 @@ class Learner:
         count = state.step + 1
         refresh = count % cfg.target_period == 0
         target = jax.tree.map(lambda p, t: jnp.where(refresh, p, t), q, state.target_q)
+        lag = state.model_lag
+        if cfg.reward == "progress":
+            lag = jax.tree.map(lambda p, t: jnp.where(refresh, p, t), model, lag)
         new = state._replace(
-            model=model, q=q, target_q=target, model_opt=model_opt, q_opt=q_opt, step=count
+            model=model,
+            q=q,
+            target_q=target,
+            model_opt=model_opt,
+            q_opt=q_opt,
+            step=count,
+            model_lag=lag,
         )
         return new, TrainInfo(ae_loss, fm_loss, q_loss, jnp.mean(reward), dream_reward)

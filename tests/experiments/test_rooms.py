@@ -90,6 +90,8 @@ def test_the_shipped_config_loads_with_the_papers_numbers():
         ("[dream]\nmembers = 1\n", r"dream\.members must be at least 2"),
         ("[extra]\n", r"unknown section or key 'extra'"),
         ("[learner]\nspeed_step = 0.1\n", r"learner\.speed_step and max_speed must equal"),
+        ("[evaluation]\npolicies = ['imitation']\n", r"policies must include 'random'"),
+        ("[demo]\nreactive = true\n", r"world\.fov must be at least 2\.094"),
     ],
 )
 def test_bad_configs_name_the_file_and_key(tmp_path, text, match):
@@ -157,6 +159,99 @@ def test_the_scripted_explorer_enters_most_rooms_and_random_does_not():
     assert poses.shape == (2000, 4, 2)
     assert np.sum(demo, axis=-1).min() >= 6
     assert np.sum(rand, axis=-1).mean() < 3
+
+
+def _reactive_config(**demo):
+    return rooms._with_world_speeds(
+        rooms.RoomsConfig(
+            world=rooms.WorldConfig(fov=2.094),
+            demo=rooms.DemoConfig(reactive=True, turn_speed=0.2, **demo),
+            learner=LearnerConfig(code_size=8),
+            evaluation=rooms.EvalConfig(runs=2, seconds=240.0, epsilon=0.05),
+        )
+    )
+
+
+def test_the_wall_follower_acts_on_the_depths_by_hand():
+    camera = rooms.WorldConfig(fov=2.094).camera()
+    offsets = rooms.column_offsets(camera)
+    deg = np.degrees(offsets)
+    assert deg[0] == pytest.approx(-deg[-1]) and deg[0] > 59  # the left edge at about +60°
+
+    def action(lateral_left, front, speeds):
+        # a wall parallel to the heading at `lateral_left` on the left, one across the path
+        # `front` ahead; depth of each column = the nearer of the two along its ray
+        s, c = np.sin(offsets), np.cos(offsets)
+        to_left = np.where(s > 1e-3, lateral_left / np.maximum(s, 1e-3), 1e3)
+        to_front = np.where(c > 1e-3, front / np.maximum(c, 1e-3), 1e3)
+        depth = jnp.asarray(np.minimum(to_left, to_front), jnp.float32)
+        return int(rooms.explorer_action(depth, jnp.asarray(speeds, jnp.float32), offsets))
+
+    # goals in speed steps of 0.05 m/s: cruise (6, 6), turn (4, −4), steer (4, 8) or (8, 4),
+    # arc (4, 8); the action moves the wheel farther from its goal (the left on a tie)
+    cruise = [0.3, 0.3]
+    # a wall 0.3 m ahead: turn clockwise on the spot; the right wheel is 10 steps off
+    assert action(0.6, 0.3, cruise) == 3
+    # the wall at the set distance and nothing ahead: at the goal, the cycle's first step
+    assert action(0.6, 20.0, cruise) == 0
+    # too far from the wall (0.8 m): steer left, towards (4, 8): the left wheel down first
+    assert action(0.8, 20.0, cruise) == 1 and action(0.8, 20.0, [0.2, 0.3]) == 2
+    # too close (0.4 m): steer right, towards (8, 4)
+    assert action(0.4, 20.0, cruise) == 0 and action(0.4, 20.0, [0.4, 0.3]) == 3
+    # an opening on the left (1.5 m): round it, towards (4, 8)
+    assert action(1.5, 20.0, [0.2, 0.3]) == 2 and action(1.5, 20.0, [0.2, 0.4]) == 0
+    # 0.5 m ahead: clear enough to drive on (the wall ahead, seen 40° left at 0.42 m lateral,
+    # reads as the left wall too near: it steers right, the left wheel up), but not clear
+    # enough to end a turn on the spot under way
+    assert action(0.6, 0.5, [0.2, 0.0]) == 0
+    assert action(0.6, 0.5, [0.2, -0.05]) == 3
+    assert action(0.6, 0.7, [0.2, -0.05]) == 2
+
+
+def test_the_wall_follower_enters_every_room_by_what_it_sees():
+    phases = rooms._Phases(_reactive_config())
+    q = phases.learner.init(jax.random.PRNGKey(0)).q
+    demo, _ = phases.evaluator("demonstrator")(q, jax.random.PRNGKey(1))
+    # 240 s from the start with ε = 0.05: every room (5 in some runs of the 16 measured)
+    assert np.sum(demo, axis=-1).min() >= 5
+
+
+def test_demonstrations_with_noise_record_the_demonstrators_action_not_the_slip():
+    phases = rooms._Phases(_reactive_config(worlds=2, noise=0.5))
+    batch, _ = phases._demo(jax.random.PRNGKey(0), 30)
+    # replay the executed actions: where the speeds moved otherwise than the label says, the
+    # action executed was a slip, and the label is still the follower's action at that state
+    label = jax.jit(jax.vmap(phases._demo_action))
+    zeros = rooms.DemoState(*(jnp.zeros(2, jnp.int32),) * 3)
+    slips = 0
+    for t in range(30):
+        image_speeds = batch.speeds[:, t]
+        executed = batch.next_speeds[:, t]
+        labelled = np.asarray(
+            rooms.act.apply_action(image_speeds, batch.action[:, t], step=0.05, max_speed=0.5)
+        )
+        slips += int(np.sum(np.any(np.abs(labelled - np.asarray(executed)) > 1e-6, axis=-1)))
+    assert slips > 5
+    # and the label at a state is the follower's: check the first decision of each world
+    env = phases.env_random
+    states = jax.vmap(env.reset)(jax.random.split(jax.random.split(jax.random.PRNGKey(0))[0], 2))
+    a, _ = label(states.pipeline_state.pose, jnp.zeros((2, 2)), zeros)
+    assert a.tolist() == batch.action[:, 0].tolist()
+
+
+def test_the_exact_binomial_test_and_the_papers_z_sit_side_by_side():
+    from scipy import stats
+
+    # 76 of 96 rooms (the paper's count) against p = 0.5, by hand: P(X ≥ 76)
+    exact = sum(math.comb(96, k) for k in range(76, 97)) / 2**96
+    assert rooms.binomial_test(76, 96, 0.5) == pytest.approx(exact, rel=1e-9)
+    entry = rooms._rooms_entry(np.array([5, 4, 6, 4]), 2 / 96)
+    assert entry["p_value_vs_random"] == pytest.approx(stats.binom.sf(18, 24, 2 / 96))
+    assert entry["z_vs_half"] == pytest.approx(rooms.z_test(19, 24, 0.5)[0])
+    assert entry["p_z_vs_random"] == pytest.approx(rooms.z_test(19, 24, 2 / 96)[1])
+    assert entry["sd"] == pytest.approx(np.std([5, 4, 6, 4], ddof=1)) and entry["sd_ddof"] == 1
+    # random entering none: any room is beyond chance, and none is not
+    assert rooms.binomial_test(1, 96, 0.0) == 0.0 and rooms.binomial_test(0, 96, 0.0) == 1.0
 
 
 def test_z_test():
@@ -279,6 +374,15 @@ class _StubLearner:
     def reward(self, model_params, batch):
         frames = jnp.mean(batch.next_image.astype(jnp.float32), axis=(1, 2, 3))
         return frames + 10.0 * batch.next_speeds[:, 0] + 100.0 * batch.action
+
+    def online_reward(self, state, batch):
+        return self.reward(None, batch)
+
+    def remember(self, state, batch):
+        return state
+
+    def forget(self, state, reset):
+        return state
 
     def observe(self, state, reward):
         return state._replace(

@@ -325,3 +325,62 @@ def test_checkpoints_restore_identical_models():
         q_values(state.q, batch.image, batch.speeds), q_values(back.q, batch.image, batch.speeds)
     )
     np.testing.assert_array_equal(reward(state.model, batch), reward(back.model, batch))
+
+
+# --- reward variants ----------------------------------------------------------------------------
+
+
+def _codes(learner, state, images):
+    ae = learner.modules(state)[0]
+    return ae.encode(images.astype(jnp.float32) / 255.0)
+
+
+def test_the_reward_variants_by_hand():
+    batch = _batch(jax.random.PRNGKey(4), b=4)
+    cfg = dict(code_size=8, members=3, eta=2.0)
+    # disagreement: η/2 × the members' variance summed over the code
+    lrn = Learner(LearnerConfig(reward="disagreement", **cfg))
+    st = lrn.init(jax.random.PRNGKey(0))
+    ae, fm, _ = lrn.modules(st)
+    z = ae.encode(batch.image.astype(jnp.float32) / 255.0)
+    pred = fm(z, batch.action, batch.next_speeds)
+    want = 1.0 * np.sum(np.var(np.asarray(pred), axis=0), axis=-1)
+    np.testing.assert_allclose(lrn.online_reward(st, batch), want, rtol=1e-4)
+
+    # progress: the lagging models' error minus the current ones'; zero when they are the same
+    lrn = Learner(LearnerConfig(reward="progress", **cfg))
+    st = lrn.init(jax.random.PRNGKey(0))
+    np.testing.assert_allclose(lrn.online_reward(st, batch), 0.0, atol=1e-6)
+    other = lrn.init(jax.random.PRNGKey(1))
+    lagged = st._replace(model_lag=other.model)
+    np.testing.assert_allclose(
+        lrn.online_reward(lagged, batch),
+        lrn.reward(other.model, batch) - lrn.reward(st.model, batch),
+        rtol=1e-4,
+        atol=1e-6,
+    )
+
+    # novelty: η/2 × squared distance to the nearest remembered code; none remembered pays 0
+    lrn = Learner(LearnerConfig(reward="novelty", novelty_memory=3, **cfg))
+    st = lrn.init(jax.random.PRNGKey(0))
+    np.testing.assert_array_equal(lrn.online_reward(st, batch), 0.0)
+    two = jax.tree.map(lambda x: x[:2], batch)
+    st2 = lrn.remember(st, two)
+    assert int(st2.episodic_size) == 2
+    r = np.asarray(lrn.online_reward(st2, batch))
+    codes = np.asarray(_codes(lrn, st, batch.next_image))
+    d2 = ((codes[:, None] - codes[None, :2]) ** 2).sum(-1)
+    np.testing.assert_allclose(r, 1.0 * d2.min(-1), rtol=1e-4, atol=1e-6)
+    assert r[0] == pytest.approx(0.0, abs=1e-6)  # its own code is remembered
+    # a ring of 3: the fourth code overwrites the first; a reset empties it
+    st4 = lrn.remember(st2, jax.tree.map(lambda x: x[2:], batch))
+    np.testing.assert_allclose(st4.episodic[0], codes[3], rtol=1e-5)
+    assert int(lrn.forget(st4, jnp.bool_(True)).episodic_size) == 0
+    assert int(lrn.forget(st4, jnp.bool_(False)).episodic_size) == 4
+
+
+def test_bad_reward_names_are_refused():
+    with pytest.raises(ValueError, match="reward must be one of"):
+        LearnerConfig(reward="surprise")
+    with pytest.raises(ValueError, match="needs an ensemble"):
+        LearnerConfig(reward="disagreement", members=1)
