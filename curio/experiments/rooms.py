@@ -1256,6 +1256,51 @@ def _concat(parts):
     return jax.tree.map(lambda *xs: np.concatenate([np.asarray(x) for x in xs]), *parts)
 
 
+def _curious(ph: _Phases, name: str, lrn: Learner, start, k_init, k_run, fresh_worlds, *, progress):
+    """The curious phase of one learner from `start`: (final state, curves, rooms per run).
+
+    The running std, the update count, the lagging models and the episodic memory start
+    afresh; the parameters and optimiser states are `start`'s.
+    """
+    cc = ph.config.curiosity
+    t0 = time.perf_counter()
+    chunk = ph.curious_chunk(lrn)
+    carry = (
+        start._replace(
+            reward_std=lrn.init(k_init).reward_std,
+            step=jnp.int32(0),
+            model_lag=start.model,
+            episodic_size=jnp.int32(0),
+        ),
+        replay.init(cc.memories),
+        fresh_worlds,
+        jnp.zeros((cc.worlds, 2), jnp.float32),
+    )
+    parts, t = [], 0
+    while t < cc.updates:
+        length = min(cc.chunk, cc.updates - t)
+        carry, series = chunk(carry, t, k_run, fresh_worlds, length)
+        parts.append(jax.device_get(series))
+        t += length
+        so_far = _runs_rooms(np.concatenate([p[2] for p in parts]), cc.reset_every)
+        _log(
+            progress,
+            f"{name}: {t}/{cc.updates} updates ({t * cc.decisions_per_update} decisions), "
+            f"{len(so_far)} runs done, {np.mean(so_far) if len(so_far) else 0:.2f} rooms "
+            f"entered a run; {time.perf_counter() - t0:.0f} s",
+        )
+    (info, online, per_world) = _concat(parts)
+    curves = {
+        "ae_loss": info.ae_loss,
+        "fm_loss": info.fm_loss,
+        "q_loss": info.q_loss,
+        "reward": online,
+        "dream_reward": info.dream_reward,
+        "rooms_entered": per_world.mean(axis=-1),  # mean over the worlds
+    }
+    return carry[0], curves, _runs_rooms(per_world, cc.reset_every)
+
+
 def _imitate(ph: _Phases, state: LearnerState, memory, k_imit, *, progress=False, stage=None):
     """Imitation updates, then the DAgger rounds: (state, losses [U], on-policy agreement).
 
@@ -1460,43 +1505,10 @@ def run(
         if name not in wanted:
             continue
         t0 = time.perf_counter()
-        chunk = ph.curious_chunk(lrn)
-        carry = (
-            start._replace(
-                reward_std=lrn.init(k_init).reward_std,
-                step=jnp.int32(0),
-                model_lag=start.model,
-                episodic_size=jnp.int32(0),
-            ),
-            replay.init(cc.memories),
-            fresh_worlds,
-            jnp.zeros((cc.worlds, 2), jnp.float32),
-        )
-        parts, t = [], 0
         k_run = jax.random.fold_in(k_cur, index)
-        while t < cc.updates:
-            length = min(cc.chunk, cc.updates - t)
-            carry, series = chunk(carry, t, k_run, fresh_worlds, length)
-            parts.append(jax.device_get(series))
-            t += length
-            so_far = _runs_rooms(np.concatenate([p[2] for p in parts]), cc.reset_every)
-            _log(
-                progress,
-                f"{name}: {t}/{cc.updates} updates ({t * cc.decisions_per_update} decisions), "
-                f"{len(so_far)} runs done, {np.mean(so_far) if len(so_far) else 0:.2f} rooms "
-                f"entered a run; {time.perf_counter() - t0:.0f} s",
-            )
-        (info, online, per_world) = _concat(parts)
-        learning_rooms[name] = _runs_rooms(per_world, cc.reset_every)
-        trained[name] = carry[0]
-        curves[name] = {
-            "ae_loss": info.ae_loss,
-            "fm_loss": info.fm_loss,
-            "q_loss": info.q_loss,
-            "reward": online,
-            "dream_reward": info.dream_reward,
-            "rooms_entered": per_world.mean(axis=-1),  # mean over the worlds
-        }
+        trained[name], curves[name], learning_rooms[name] = _curious(
+            ph, name, lrn, start, k_init, k_run, fresh_worlds, progress=progress
+        )
         timings[name] = time.perf_counter() - t0
 
     with Checkpointer(out / "checkpoints", max_to_keep=None) as ckpt:
