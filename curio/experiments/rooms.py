@@ -1589,7 +1589,8 @@ def _rooms_entry(counts: np.ndarray, p0: float | None) -> dict[str, Any]:
 
     `p_value_vs_random` is the exact one-sided binomial test against `p0`; `z_vs_random` and
     `p_z_vs_random` the z-test against it; `z_vs_half`, `p_z_vs_half` the paper's z-test
-    against 0.5. `sd` is the sample standard deviation over runs (`sd_ddof` = 1).
+    against 0.5. `sd` is the sample standard deviation over runs (`sd_ddof` = 1), `ci95` the
+    95 % confidence interval of the mean (Student's t over runs).
     """
     c = np.asarray(counts)
     n = len(c)
@@ -1605,7 +1606,13 @@ def _rooms_entry(counts: np.ndarray, p0: float | None) -> dict[str, Any]:
         "p_z_vs_half": None,
         "rate": float(c.sum() / (NUM_ROOMS * n)) if n else None,
         "per_run": c.astype(int).tolist(),
+        "ci95": None,
     }
+    if n > 1:
+        from scipy import stats
+
+        half = float(stats.t.ppf(0.975, n - 1) * c.std(ddof=1) / math.sqrt(n))
+        entry["ci95"] = [float(c.mean()) - half, float(c.mean()) + half]
 
     def finite(z):
         return z if math.isfinite(z) else str(z)
@@ -1715,11 +1722,12 @@ def _rooms_plot(out, config, metrics) -> None:
             if not entry or not entry["runs"]:
                 continue
             offset = side * width / 2 if both[n] else 0.0
+            lo, hi = entry.get("ci95") or (entry["mean"], entry["mean"])
             ax.bar(
                 x[i] + offset,
                 entry["mean"],
                 width,
-                yerr=entry["sd"],
+                yerr=[[entry["mean"] - lo], [hi - entry["mean"]]],
                 capsize=3,
                 color=color,
                 label=label,
@@ -1738,7 +1746,7 @@ def _rooms_plot(out, config, metrics) -> None:
     cc = config.curiosity
     ax.set(
         ylim=(0, 6.5),
-        ylabel="rooms entered of 6",
+        ylabel="rooms entered of 6 (mean, 95 % CI)",
         title=f"{config.evaluation.runs} runs of {config.evaluation.seconds:.0f} s per policy; "
         f"while learning, {cc.runs} runs of {metrics['rooms_while_learning_seconds']:.0f} s",
     )
@@ -1760,8 +1768,8 @@ def _plots(out, config, ae_train, ae_test, test_at, imit_loss, curves, rooms, po
     fig, ax = plt.subplots(figsize=(6, 3.5))
     ax.plot(np.arange(len(_window_mean(imit_loss))) * window, _window_mean(imit_loss))
     ax.set(
-        xlabel="imitation update",
-        ylabel="loss (mean of 100)",
+        xlabel="imitation update (DAgger rounds' updates after the plain ones)",
+        ylabel="imitation loss, ½‖targets − Q(s, ·)‖²\n(mean of 100 updates)",
         title="Fig. 4: Q-network imitating the demonstrator",
     )
     save(fig, "fig4_imitation_loss.png")
@@ -1769,19 +1777,37 @@ def _plots(out, config, ae_train, ae_test, test_at, imit_loss, curves, rooms, po
     fig, ax = plt.subplots(figsize=(6, 3.5))
     ax.plot(np.arange(len(_window_mean(ae_train))) * window, _window_mean(ae_train), label="train")
     ax.plot(test_at, ae_test, label="test")
-    ax.set(xlabel="update", ylabel="½‖s − φ′(φ(s))‖²", title="Fig. 5: autoencoder loss")
+    ax.set(
+        xlabel="pre-training update",
+        ylabel="reconstruction loss per frame,\n½‖s − φ′(φ(s))‖² (train: mean of 100)",
+        title="Fig. 5: autoencoder loss",
+    )
     ax.legend()
     save(fig, "fig5_autoencoder_loss.png")
 
-    for name, key, title in (
-        ("fig6_q_loss.png", "q_loss", "Fig. 6: Q-network loss while curious"),
-        ("fig7_prediction_error.png", "fm_loss", "Fig. 7: forward-model prediction error"),
+    for name, key, title, ylabel in (
+        (
+            "fig6_q_loss.png",
+            "q_loss",
+            "Fig. 6: Q-network loss while curious",
+            "Q-learning loss, ½(y − Q(s, a))²",
+        ),
+        (
+            "fig7_prediction_error.png",
+            "fm_loss",
+            "Fig. 7: forward-model prediction error",
+            "prediction error, ½‖φ(s′) − θ(φ(s), a)‖²",
+        ),
     ):
         fig, ax = plt.subplots(figsize=(6, 3.5))
         for policy, c in curves.items():
             m = _window_mean(c[key])
             ax.plot(np.arange(len(m)) * window, m, label=policy)
-        ax.set(xlabel="curious update", ylabel=f"{key} (mean of 100)", title=title)
+        ax.set(
+            xlabel="curious update (the paper's epoch)",
+            ylabel=f"{ylabel}\n(mean of 100 updates)",
+            title=title,
+        )
         if curves:
             ax.legend()
         save(fig, name)
@@ -1791,13 +1817,22 @@ def _plots(out, config, ae_train, ae_test, test_at, imit_loss, curves, rooms, po
     from curio.envs.rooms import rooms_layout
 
     segs = rooms_layout().walls.segments
-    fig, axes = plt.subplots(len(poses), 1, figsize=(6, 2.2 * len(poses)), squeeze=False)
+    fig, axes = plt.subplots(len(poses), 1, figsize=(7, 3.0 * len(poses)), squeeze=False)
     for ax, (name, path) in zip(axes[:, 0], poses.items(), strict=True):
         for x0, y0, x1, y1 in segs:
             ax.plot([x0, x1], [y0, y1], color="k", lw=1)
+        entered = np.sum(rooms[name], axis=-1)
         for r in range(min(4, path.shape[1])):
-            ax.plot(path[:, r, 0], path[:, r, 1], lw=0.7)
-        ax.set(aspect="equal", title=f"{name}: 4 of the runs", xticks=[], yticks=[])
+            ax.plot(path[:, r, 0], path[:, r, 1], lw=0.7, label=f"run {r + 1}: {entered[r]} rooms")
+        ax.plot(*path[0, 0], "k^", ms=5, label="start")
+        ax.set(
+            aspect="equal",
+            xlabel="x (m)",
+            ylabel="y (m)",
+            title=f"{name}: runs 1–4 of {path.shape[1]} "
+            f"({config.evaluation.seconds:.0f} s each, learning off)",
+        )
+        ax.legend(loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=7)
     save(fig, "trajectories.png")
 
 

@@ -161,11 +161,18 @@ def test_the_scripted_explorer_enters_most_rooms_and_random_does_not():
     assert np.sum(rand, axis=-1).mean() < 3
 
 
-def _reactive_config(**demo):
+@functools.cache
+def _phases(config: rooms.RoomsConfig) -> rooms._Phases:
+    """One `_Phases` per config (building its learners takes seconds): tests share TINY's."""
+    return rooms._Phases(config)
+
+
+def _reactive_config():
+    """The shipped demonstrator's settings, 2 worlds with slips half the time, 2 runs."""
     return rooms._with_world_speeds(
         rooms.RoomsConfig(
             world=rooms.WorldConfig(fov=2.094),
-            demo=rooms.DemoConfig(reactive=True, turn_speed=0.2, **demo),
+            demo=rooms.DemoConfig(reactive=True, turn_speed=0.2, worlds=2, noise=0.5),
             learner=LearnerConfig(code_size=8),
             evaluation=rooms.EvalConfig(runs=2, seconds=240.0, epsilon=0.05),
         )
@@ -209,7 +216,7 @@ def test_the_wall_follower_acts_on_the_depths_by_hand():
 
 
 def test_the_wall_follower_enters_every_room_by_what_it_sees():
-    phases = rooms._Phases(_reactive_config())
+    phases = _phases(_reactive_config())
     q = phases.learner.init(jax.random.PRNGKey(0)).q
     demo, _ = phases.evaluator("demonstrator")(q, jax.random.PRNGKey(1))
     # 240 s from the start with ε = 0.05: every room (5 in some runs of the 16 measured)
@@ -217,7 +224,7 @@ def test_the_wall_follower_enters_every_room_by_what_it_sees():
 
 
 def test_demonstrations_with_noise_record_the_demonstrators_action_not_the_slip():
-    phases = rooms._Phases(_reactive_config(worlds=2, noise=0.5))
+    phases = _phases(_reactive_config())
     batch, _ = phases._demo(jax.random.PRNGKey(0), 30)
     # replay the executed actions: where the speeds moved otherwise than the label says, the
     # action executed was a slip, and the label is still the follower's action at that state
@@ -392,12 +399,6 @@ class _StubLearner:
     def train_step(self, state, batch, key):
         zero = jnp.float32(0.0)
         return state, TrainInfo(zero, zero, zero, zero, zero)
-
-
-@functools.cache
-def _phases(config: rooms.RoomsConfig) -> rooms._Phases:
-    """One `_Phases` per config (building its learners takes seconds): tests share TINY's."""
-    return rooms._Phases(config)
 
 
 @pytest.mark.parametrize(("per_update", "reset_every"), [(1, 6), (3, 2)])
