@@ -40,6 +40,7 @@ def main() -> None:
     )
     parser.add_argument("--reward", nargs="+", default=["error"])
     parser.add_argument("--updates", type=int, default=None, help="curious updates")
+    parser.add_argument("--q-learning-rate", type=float, default=None, help="Adam's Q step")
     parser.add_argument("--json", default=None, help="append the results to this JSON file")
     args = parser.parse_args()
     run = pathlib.Path(args.run)
@@ -63,7 +64,10 @@ def main() -> None:
     results = []
     for reward in args.reward:
         t0 = time.perf_counter()
-        lrn = Learner(dataclasses.replace(base, reward=reward), streams=config.curiosity.worlds)
+        changes = {"reward": reward}
+        if args.q_learning_rate is not None:
+            changes["q_learning_rate"] = args.q_learning_rate
+        lrn = Learner(dataclasses.replace(base, **changes), streams=config.curiosity.worlds)
         start = fresh if args.policy == "curiosity" else pretrained
         trained, curves, learning = rooms._curious(
             ph, args.policy, lrn, start, k_init, k_run, fresh_worlds, progress=True
@@ -75,6 +79,7 @@ def main() -> None:
             "seed": config.seed,
             "policy": args.policy,
             "reward": reward,
+            "q_learning_rate": lrn.config.q_learning_rate,
             "updates": config.curiosity.updates,
             "while_learning": learning.astype(int).tolist(),
             "evaluation": evaluation.tolist(),

@@ -196,6 +196,8 @@ class CuriosityConfig:
       reset_every: updates between resets to the start pose (the paper's 100 epochs).
       decisions_per_update: decisions in every world before each update.
       chunk: updates per jitted call (a progress line after each).
+      q_learning_rate: Adam's step for the Q-network while curious (the imitation's is
+        `learner.q_learning_rate`; Adam's moments carry over from the imitation).
     """
 
     updates: int = 1600
@@ -205,6 +207,7 @@ class CuriosityConfig:
     reset_every: int = 800
     decisions_per_update: int = 1
     chunk: int = 200
+    q_learning_rate: float = 3e-4
 
     @property
     def run_decisions(self) -> int:
@@ -304,6 +307,7 @@ _RANGES: dict[str, dict[str, tuple]] = {
         "reset_every": (1, None),
         "decisions_per_update": (1, 10_000),
         "chunk": (1, None),
+        "q_learning_rate": (0.0, 1.0),
     },
     "learner": {
         "code_size": (1, 4096),
@@ -902,8 +906,13 @@ class _Phases:
         self.env_random = envs.Rooms(camera=w.camera(), dt=w.dt, fixed_start=False)
         self._walls = jax.tree.map(jnp.asarray, self.env_fixed.layout.walls)
         self._offsets = column_offsets(self.env_fixed.camera)
-        self.learner = Learner(config.learner, streams=config.curiosity.worlds)
-        self.dream_learner = Learner(config.dream_learner(), streams=config.curiosity.worlds)
+        cc = config.curiosity
+        self.learner = Learner(config.learner, streams=cc.worlds)
+        # the curious phase's learners: the same networks, Adam's Q step `curiosity.q_learning_rate`
+        curious = dataclasses.replace(config.learner, q_learning_rate=cc.q_learning_rate)
+        self.curious_learner = Learner(curious, streams=cc.worlds)
+        dreamer = dataclasses.replace(config.dream_learner(), q_learning_rate=cc.q_learning_rate)
+        self.dream_learner = Learner(dreamer, streams=cc.worlds)
         self._demo = jax.jit(self._collect_demo, static_argnums=1)
         bs = config.pretrain.batch
         self._model_step = jax.jit(
@@ -1493,8 +1502,8 @@ def run(
     # 3. curiosity
     wanted = config.evaluation.policies
     starts = {
-        "curiosity": (learner, fresh),
-        "imitation_curiosity": (learner, pretrained),
+        "curiosity": (ph.curious_learner, fresh),
+        "imitation_curiosity": (ph.curious_learner, pretrained),
         "dream": (ph.dream_learner, pretrained),
     }
     trained: dict[str, LearnerState] = {"imitation": pretrained}
