@@ -98,8 +98,9 @@ class LearnerConfig:
             )
 
 
-# the intrinsic rewards a learner can maximise: the paper's prediction error, and three that a
-# transition the models cannot learn does not pay for
+# the intrinsic rewards a learner can maximise: the paper's prediction error, and three meant
+# not to pay for what the models cannot learn (in the rooms all three still pay most for turning
+# fast on the spot: docs/rooms.md)
 REWARDS = ("error", "disagreement", "progress", "novelty")
 
 
