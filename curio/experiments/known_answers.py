@@ -208,15 +208,18 @@ def run(
         pbe[method] = baird_pbe(w)  # [seeds, steps+1]
         final = pbe[method][:, -1]
         norm = np.linalg.norm(w[:, -1], axis=-1)
+        sd = float(final.std(ddof=1)) if len(final) > 1 else float("nan")
         metrics[f"baird_{method}"] = {
             "sqrt_pbe_start": float(pbe[method][0, 0]),
             "sqrt_pbe_end_mean": float(final.mean()),
-            "sqrt_pbe_end_sd": float(final.std()),
+            # the sample sd over seeds (ddof 1), as every spread in curio's metrics
+            "sqrt_pbe_end_sd_over_seeds": sd if len(final) > 1 else None,
+            "ddof": 1,
             "weight_norm_end_mean": float(norm.mean()),
         }
         print(
-            f"  {label:<24} √PBE {pbe[method][0, 0]:.2f} -> {final.mean():8.3f} ± {final.std():.3f}"
-            f"   ‖w‖ -> {norm.mean():8.2f}"
+            f"  {label:<24} √PBE {pbe[method][0, 0]:.2f} -> {final.mean():8.3f} ± {sd:.3f}"
+            f" (sd over seeds)   ‖w‖ -> {norm.mean():8.2f}"
         )
 
     true = random_walk_true_values(0.75)
