@@ -8,13 +8,6 @@ programs many times over. A persistent compilation cache in a fresh directory fo
 compiling it again; the environment passes it on to the processes the tests start (`curio
 robot` and its fake Create). Set CURIO_TEST_JAX_CACHE=0 to compile everything afresh.
 
-The suite compiles far more than it runs: most tests step tiny shapes a few times. XLA's CPU
-backend is therefore asked for its quick compile (`--xla_backend_optimization_level=0`, LLVM's
-expensive passes off), which cut the CPU time of the fast-horde and world tests by a quarter on
-the 2-core CI machine. It applies to this process only: the processes the tests start (`curio
-robot`, its fake Create) keep the optimisations a user's run has, since their step must fit the
-30 ms cycle. Set CURIO_TEST_XLA_FAST_COMPILE=0 to test with the default optimisations.
-
 A program loaded from the cache still counts as a compilation for tests.helpers.count_compiles
 (JAX reports the same backend-compile event for a load), so "compiles once" tests are as strict.
 """
@@ -24,19 +17,7 @@ import os
 import shutil
 import tempfile
 
-_QUICK_COMPILE = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
-if os.environ.get("CURIO_TEST_XLA_FAST_COMPILE", "1") != "0":
-    _saved_flags = os.environ.get("XLA_FLAGS")
-    os.environ["XLA_FLAGS"] = f"{_saved_flags or ''} {_QUICK_COMPILE}".strip()
-    import jax
-
-    jax.devices()  # the CPU backend reads XLA_FLAGS once, here
-    if _saved_flags is None:  # children get the environment as it was
-        del os.environ["XLA_FLAGS"]
-    else:
-        os.environ["XLA_FLAGS"] = _saved_flags
-
-import jax  # noqa: E402  (after XLA_FLAGS is set above)
+import jax
 
 jax.config.update("jax_numpy_rank_promotion", "raise")
 
