@@ -49,7 +49,7 @@ class Transitions:
       signals: float32 [T, S].
       action: int32 [T]; mu: float32 [T], NaN where the transition from that cycle is skipped.
       delta: the δ the agent logged for the transition from each row, float32 [T, G] (NaN
-        where unknown), or None.
+        where unknown), or None; in the horde's own sign (the log's `delta_sign` undone).
       dt: seconds per cycle.
       signal_names, feature_groups ({name: (n, m)}), gvf_names: from the log's meta.
       skipped: how many transitions are skipped (gaps, watchdog holds).
@@ -108,6 +108,10 @@ def load_transitions(log_dir) -> Transitions:
     if "stopped" in rec:
         bad |= rec["stopped"].astype(bool)  # the watchdog overrode the chosen action
     delta = rec["delta"].astype(np.float32) if "delta" in rec else None
+    if delta is not None and "delta_sign" in meta:
+        # the agent reports a GVF's δ in its cumulant's sign (seed A's draw, −current), the
+        # horde learns on the signal as logged: the replay checks the horde's own δ
+        delta = delta * np.asarray(meta["delta_sign"], np.float32)
     initial = _initial(log_dir, groups)
     if initial is not None:
         # the agent's first features: the first cycle's transition starts from them
@@ -483,6 +487,7 @@ def simulate_log(
         "model": "simulated pen",
         "dt": float(env.dt),
         "gvf_names": list(agent.horde.names),
+        "delta_sign": np.asarray(agent.sign).tolist(),
         "signal_names": list(SIGNALS),
         "policy_names": ["rotate", "forward"],
         "feature_groups": {k: list(v) for k, v in agent.horde.spec.features.items()},

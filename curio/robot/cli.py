@@ -548,6 +548,7 @@ def _run_prepared(
             step = make_step(agent.act, jax.random.fold_in(key, 1), prepare=prepare)
             meta.update(
                 gvf_names=list(agent.horde.names),
+                delta_sign=np.asarray(agent.sign).tolist(),  # the logged δ's sign per GVF
                 signal_names=list(SIGNALS),
                 policy_names=["rotate", "forward"],
                 feature_groups={k: list(v) for k, v in agent.horde.spec.features.items()},

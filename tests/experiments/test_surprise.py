@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import pathlib
 
 import numpy as np
@@ -165,6 +166,11 @@ def test_resume_refuses_a_different_config(tiny_run, tmp_path):
         surprise.run(config, tmp_path / "empty", seeds=1, resume=True, progress=False)
 
 
+@pytest.mark.skipif(
+    not os.environ.get("CURIO_SLOW"),
+    reason="two seeds at the paper's full durations, with the Monte-Carlo truth (minutes of "
+    "CPU): set CURIO_SLOW=1, or run `make test-slow`",
+)
 def test_the_payload_surprises_the_rotation_gvf_and_not_the_forward_one(tmp_path):
     """The paper's qualitative result, at its durations and the shipped readings, for two
     seeds (about 80 s of CPU): the claims the 10-seed runs reproduce hold on both."""
