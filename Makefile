@@ -24,11 +24,12 @@ demo: $(STAMP)
 known-answers: $(STAMP)
 	$(BIN)/curio known-answers --out runs/known_answers
 
+# two test processes, whole modules each (a module's compiled programs are reused by its tests)
 test: $(STAMP) lint
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile
 
 test-slow: $(STAMP)  ## the suite with its long checks (CURIO_SLOW=1): full-length runs, the wheel install
-	CURIO_SLOW=1 $(BIN)/python -m pytest -q
+	CURIO_SLOW=1 $(BIN)/python -m pytest -q -n 2 --dist loadfile
 
 lint: $(STAMP)
 	$(BIN)/ruff format --check .
