@@ -24,12 +24,11 @@ demo: $(STAMP)
 known-answers: $(STAMP)
 	$(BIN)/curio known-answers --out runs/known_answers
 
-# two test processes, whole modules each (a module's compiled programs are reused by its tests)
 test: $(STAMP) lint
-	$(BIN)/python -m pytest -q -n 2 --dist loadfile
+	$(BIN)/python -m pytest -q
 
 test-slow: $(STAMP)  ## the suite with its long checks (CURIO_SLOW=1): full-length runs, the wheel install
-	CURIO_SLOW=1 $(BIN)/python -m pytest -q -n 2 --dist loadfile
+	CURIO_SLOW=1 $(BIN)/python -m pytest -q
 
 lint: $(STAMP)
 	$(BIN)/ruff format --check .
