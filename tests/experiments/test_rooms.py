@@ -145,6 +145,7 @@ def test_keyboard_teleop_records_what_it_was_told(tmp_path):
 # --- the demonstrator and the statistics --------------------------------------------------------
 
 
+@pytest.mark.skipif(not os.environ.get("CURIO_SLOW"), reason="set CURIO_SLOW=1 (CI time)")
 def test_the_scripted_explorer_enters_most_rooms_and_random_does_not():
     config = rooms._with_world_speeds(
         rooms.RoomsConfig(
@@ -223,6 +224,7 @@ def test_the_wall_follower_enters_every_room_by_what_it_sees():
     assert np.sum(demo, axis=-1).min() >= 5
 
 
+@pytest.mark.skipif(not os.environ.get("CURIO_SLOW"), reason="set CURIO_SLOW=1 (CI time)")
 def test_demonstrations_with_noise_record_the_demonstrators_action_not_the_slip():
     phases = _phases(_reactive_config())
     batch, _ = phases._demo(jax.random.PRNGKey(0), 30)
