@@ -24,6 +24,11 @@ from curio.experiments import rooms
 from curio.models import LearnerConfig, LearnerState, TrainInfo, replay
 from curio.models import reward as reward_lib
 
+# seed B's checks take about three minutes of CI's ten: they run under `make test-slow`
+pytestmark = pytest.mark.skipif(
+    not os.environ.get("CURIO_SLOW"), reason="seed B's suite: set CURIO_SLOW=1 (CI time)"
+)
+
 CONFIG = pathlib.Path(__file__).parents[2] / "configs" / "curious_rooms.toml"
 
 TINY = """

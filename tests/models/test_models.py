@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import tempfile
 
 import jax
@@ -25,6 +26,11 @@ from curio.models import (
 from curio.models import reward as rw
 from curio.models.imitation import agreement, imitation_loss
 from tests.helpers import assert_compiles_once
+
+# seed B's checks take about three minutes of CI's ten: they run under `make test-slow`
+pytestmark = pytest.mark.skipif(
+    not os.environ.get("CURIO_SLOW"), reason="seed B's suite: set CURIO_SLOW=1 (CI time)"
+)
 
 
 def _batch(key, b=32, structured=True):
