@@ -4,8 +4,8 @@
   behaviour it steers (`SurpriseAgent`, `AgentConfig` with its `RANGES`).
 - `keyboard`: the keyboard in an agent's place, for tele-operation (seed B's demonstrations).
 - `checkpoint`: saving and restoring an agent's (or a whole run's) pytree state.
-- `base`: the protocol they follow, `init(key, obs)`, `act(state, obs, key)`, `not_taken(state)`,
-  and `learn(state, batch, key)` for an agent that trains networks.
+- `base`: the protocol they follow, `init(key, obs)`, `act(state, obs, key)`, `not_taken(state,
+  command)` and `learn(state, batch, key)` for an agent that trains networks.
 
 The simulated worlds (`curio.experiments`) and the robot shell (`curio.robot`) drive the same
 agent; an agent knows nothing of where its observations come from. Modules are imported by name

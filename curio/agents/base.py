@@ -6,10 +6,14 @@ shell (`curio.robot`, on a 30 ms clock) drive it alike:
 
     state = agent.init(key, obs)                          # from the first observation
     state, command, info = agent.act(state, obs, key)     # one cycle: learn, then act
-    state = agent.not_taken(state)                        # the wheels did not do as asked
+    state = agent.not_taken(state, command)               # the wheels did `command` instead
 
 `command` is a Drive Direct [left, right] in m/s; `info` is a NamedTuple of arrays that the shell
-logs. An agent that trains networks beside the cycle (seed B's) adds
+logs. `not_taken` is the shell's word that the wheels did not carry out the command `act` gave
+(a watchdog or driver hold: then `command` is the stop (0, 0) the hold sent, or NaN where the
+shell does not know what reached the wheels): an agent that learns from its actions learns
+from the executed one (`curio.agents.surprise.SurpriseAgent.not_taken` says why its μ is 1).
+An agent that trains networks beside the cycle (seed B's) adds
 
     state, info = agent.learn(state, batch, key)
 
@@ -31,7 +35,7 @@ class Agent(Protocol):
 
     def act(self, state, obs, key) -> tuple[Any, Any, Any]: ...
 
-    def not_taken(self, state) -> Any: ...
+    def not_taken(self, state, command) -> Any: ...
 
 
 @runtime_checkable

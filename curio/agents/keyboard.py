@@ -99,8 +99,9 @@ def init() -> TeleopState:
     return TeleopState(jnp.zeros(2, jnp.float32), jnp.int32(-1), jnp.int32(1 << 20), jnp.int32(0))
 
 
-def not_taken(state: TeleopState) -> TeleopState:
-    """For `Loop(not_taken=...)`: the wheels were held this cycle."""
+def not_taken(state: TeleopState, command=None) -> TeleopState:
+    """For `Loop(not_taken=...)`: the wheels were held this cycle (`command`, what they did
+    instead, is not needed: the keyboard learns nothing)."""
     import jax.numpy as jnp
 
     return state._replace(held=jnp.ones_like(state.held))
@@ -184,6 +185,6 @@ class Keyboard:
         """`(state, command, info)` for one cycle: see `make_step`."""
         return self._step(state, obs, key)
 
-    def not_taken(self, state: TeleopState) -> TeleopState:
+    def not_taken(self, state: TeleopState, command=None) -> TeleopState:
         """The wheels were held this cycle."""
-        return not_taken(state)
+        return not_taken(state, command)

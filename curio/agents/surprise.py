@@ -172,8 +172,12 @@ class AgentInfo(NamedTuple):
         the non-reactive behaviour, int32 [].
       action: the action taken, int32 []; mu: its μ, [].
       x: this observation's active feature indices, by feature group (`trace` [1],
-        `pixels` [100]); signals: its signals (current mA, 1, bump), [3]. With `action` and
-        `mu` they are all a log needs to rerun the learners (`curio replay`).
+        `pixels` [100]); signals: its signals (current mA, 1, bump), [3].
+      learned_action, learned_mu: the action Aₜ₋₁ and the μ of the transition this step
+        learned from (the previous cycle's `action` and `mu`, or what `not_taken` made of them
+        when the wheels did something else: the executed action), int32 [] and [] (NaN: that
+        transition was skipped). With `x` and `signals` they are all a log needs to rerun the
+        learners exactly as they learned (`curio replay`).
     """
 
     delta: jax.Array
@@ -185,6 +189,8 @@ class AgentInfo(NamedTuple):
     mu: jax.Array
     x: dict
     signals: jax.Array
+    learned_action: jax.Array
+    learned_mu: jax.Array
 
 
 class SurpriseAgent:
@@ -301,12 +307,62 @@ class SurpriseAgent:
             curious_mode=jnp.asarray(curious),
         )
 
-    def not_taken(self, state: AgentState) -> AgentState:
-        """The state after a step whose chosen action was not carried out (a robot's watchdog
-        held the wheels): μ becomes NaN, so the next step learns nothing from that transition
-        and cuts every trace, as `curio replay` does with such a cycle. Shapes and dtypes stay.
+    def not_taken(self, state: AgentState, command) -> AgentState:
+        """The state after a step whose chosen action the wheels did not carry out: they did
+        `command` instead (a robot's watchdog or driver held them, and every hold sends Drive
+        Direct (0, 0)), so the next step learns from the executed action, not the chosen one.
+
+            Aₜ = the action whose wheel speeds are `command` (to Drive Direct's 1 mm/s),
+                 stop where it is one of several
+            μₜ = 1
+
+        Args:
+          state: AgentState after the step that chose the action.
+          command: [left, right] m/s the wheels were given instead, [2]; NaN where the shell
+            does not know what they did (a serial port that is down: the Create goes on with
+            whatever reached it last).
+
+        Returns:
+          The state with `action` the executed action and `mu` 1, or `mu` NaN where the
+          executed action is not one of the agent's five. Shapes and dtypes stay, so a jitted
+          call compiles once.
+
+        Note:
+          Why μ = 1. The importance ratio ρ = π(Aₜ|xₜ)/μ(Aₜ|xₜ) must use the probability
+          with which the action that produced xₜ₊₁ was drawn. A hold is not a draw of the
+          behaviour: the shell decides it from the sensor frames, the camera, the clock and
+          signals (never from the action drawn this cycle), and given the hold the wheels stop
+          with certainty. So on a held cycle the behaviour that acted is the shell's
+          deterministic stop, μ(stop|xₜ, held) = 1, and ρ = π(stop|xₜ); conditioned on the
+          hold (which the log records), E[ρ·g(Aₜ)] is Σₐ π(a|xₜ) g(a) over the actions
+          that hold could take, as on every other cycle. The behaviour's own μ(stop|xₜ) would
+          be wrong twice: it is not the probability of what happened (0 under the timed
+          non-reactive behaviour, whose ρ would then be 0/0), and the chosen action's μ pairs
+          a probability with an action that never ran. Seed A's target policies never stop
+          (π(stop) = 0 for rotate and forward), so a held cycle is learned with ρ = 0: w does
+          not move, every trace is cut, and h takes its −β(xₜᵀh)xₜ step, as GTD(λ) does on any
+          off-policy action; with `on_policy_surprise` the surprise statistics do not count it.
+          A GVF whose policy stops (`curio replay`'s wide hordes) learns that cycle with ρ = 1.
+
+          An executed action outside the five (no row of the wheel table within 1 mm/s, or
+          NaN) has π = 0 under every target policy, so its ρ is 0 too; but the horde takes an
+          action as an index into π, which has no column for it, so the agent marks the step
+          skipped (μ NaN) instead: w and the cut traces are exactly ρ = 0's, and h misses that
+          one step's −β(xₜᵀh)xₜ. A hold always sends (0, 0), the stop, so seed A's holds are
+          never outside; only an unknown command (a port that is down) is.
+
+          A hold that begins after a cycle's command went out leaves that cycle as chosen: the
+          wheels did run its command, until the stop.
         """
-        return state._replace(mu=jnp.full_like(state.mu, jnp.nan))
+        command = jnp.asarray(command, jnp.float32).reshape(2)
+        # Drive Direct sends whole mm/s: 0.5 mm/s is the furthest a sent speed is from its own
+        match = jnp.all(jnp.abs(self.wheels - command[None, :]) <= 0.0005 + 1e-6, axis=1)
+        known = jnp.any(match)
+        action = jnp.where(match[behavior.STOP], behavior.STOP, jnp.argmax(match))
+        return state._replace(
+            action=jnp.where(known, action, state.action).astype(state.action.dtype),
+            mu=jnp.where(known, jnp.ones_like(state.mu), jnp.full_like(state.mu, jnp.nan)),
+        )
 
     def act(self, state: AgentState, obs, key) -> tuple[AgentState, jax.Array, AgentInfo]:
         """Learn from the transition ending in `obs`, then choose the next command.
@@ -391,5 +447,7 @@ class SurpriseAgent:
             mu=out.mu,
             x=x,
             signals=signals,
+            learned_action=jnp.asarray(state.action, jnp.int32),
+            learned_mu=jnp.asarray(state.mu, jnp.float32),
         )
         return new, self.wheels[out.action], info

@@ -1,15 +1,21 @@
 """Offline replay: rerun a horde over a recorded (or simulated) log under `lax.scan`.
 
 A robot log (`curio.log`) holds, for every 30 ms cycle, the agent's active features by
-group (`x/<group>`), its signals, the action it chose and that action's μ. That is all a horde
-needs to relearn every prediction off-line, far faster than real time: the same GVFs the robot
-learned (their δ can be checked against the logged δ), or thousands of new questions about the
-same experience (`horde.product_spec`).
+group (`x/<group>`), its signals, the action it chose and that action's μ, and the action and μ
+the step learned from (`learned_action`, `learned_mu`: the previous cycle's action as the wheels
+executed it). That is all a horde needs to relearn every prediction off-line, far faster than
+real time: the same GVFs the robot learned (their δ can be checked against the logged δ), or
+thousands of new questions about the same experience (`horde.product_spec`).
 
-Transition t goes from cycle t to cycle t+1 with the action chosen at cycle t. It is skipped (its
-μ is NaN, so nothing is learned and the traces are cut, as `Horde.update` skips a bad step) when
-the two cycles are not consecutive (a chunk of the log was lost) or when the watchdog held the
-wheels at cycle t, so the chosen action was not the one carried out.
+Transition t goes from cycle t to cycle t+1 with the action the wheels executed at cycle t and
+its μ, as the agent learned them: the chosen action, or, where the watchdog or the driver held
+the wheels, the stop the hold sent, with μ = 1 (`curio.agents.surprise.SurpriseAgent.not_taken`
+says why), so a replay learns what the live agent learned. A transition is skipped (its μ is
+NaN, so nothing is learned and the traces are cut, as `Horde.update` skips a bad step) when the
+two cycles are not consecutive (a chunk of the log was lost) or when the agent skipped it (a
+hold while the serial port was down: what the wheels did is not known). A log written before
+the executed action was logged (no `learned_action`) is read as its agent learned: every held
+cycle (`stopped`) skipped.
 """
 
 from __future__ import annotations
@@ -47,12 +53,13 @@ class Transitions:
     Attributes:
       x: feature group -> int32 [T, m_g] active indices.
       signals: float32 [T, S].
-      action: int32 [T]; mu: float32 [T], NaN where the transition from that cycle is skipped.
+      action: the action the transition from each row was learned with (the executed one),
+        int32 [T]; mu: its μ, float32 [T], NaN where that transition is skipped.
       delta: the δ the agent logged for the transition from each row, float32 [T, G] (NaN
         where unknown), or None; in the horde's own sign (the log's `delta_sign` undone).
       dt: seconds per cycle.
       signal_names, feature_groups ({name: (n, m)}), gvf_names: from the log's meta.
-      skipped: how many transitions are skipped (gaps, watchdog holds).
+      skipped: how many transitions are skipped (gaps, holds the agent skipped).
       lost: what the log reported it lost or skipped, as lines (`curio.log.LogReport.lines`,
         without its count): gaps by cycle range, duplicate, foreign and damaged chunks.
       check_until: rows before this one may have their replayed δ checked against the logged
@@ -105,8 +112,10 @@ def load_transitions(log_dir) -> Transitions:
     mu = rec["mu"].astype(np.float32).copy()
     bad = np.zeros(len(cycle), bool)
     bad[:-1] = np.diff(cycle) != 1  # a gap: the next record is not the next cycle
-    if "stopped" in rec:
-        bad |= rec["stopped"].astype(bool)  # the watchdog overrode the chosen action
+    learned = "learned_action" in rec and "learned_mu" in rec
+    if not learned and "stopped" in rec:
+        # an older log: its agent learned nothing from a cycle whose command was held
+        bad |= rec["stopped"].astype(bool)
     delta = rec["delta"].astype(np.float32) if "delta" in rec else None
     if delta is not None and "delta_sign" in meta:
         # the agent reports a GVF's δ in its cumulant's sign (seed A's draw, −current), the
@@ -125,6 +134,12 @@ def load_transitions(log_dir) -> Transitions:
     elif delta is not None:
         # without the first features, transition k goes from cycle k to k + 1: δ[k + 1]
         delta = np.concatenate([delta[1:], delta[-1:] * np.nan])
+    if learned:
+        # what each step learned from, as it reported it: the record of cycle c holds the
+        # transition into c, which starts at row c with the initial features, else at row c − 1
+        shift = 0 if initial is not None else 1
+        action[:-1] = rec["learned_action"].astype(np.int32)[shift:]
+        mu[:-1] = rec["learned_mu"].astype(np.float32)[shift:]
     bad[-1] = False  # the last row starts no transition
     mu[bad] = np.nan
     # the first row after a gap: the robot's learners had moved on through the lost cycles
@@ -147,7 +162,7 @@ def load_transitions(log_dir) -> Transitions:
         signal_names=tuple(meta.get("signal_names", ())),
         feature_groups=groups,
         gvf_names=tuple(meta.get("gvf_names", ())),
-        skipped=int(bad.sum()),
+        skipped=int(np.isnan(mu[:-1]).sum()),
         lost=lost,
         check_until=check_until,
     )
@@ -447,12 +462,17 @@ def simulate_log(
     config_path="configs/robot_create.toml",
     seed: int = 0,
     chunk_records: int = 4096,
+    holds=(),
 ):
     """Write a robot-format log of seed A's agent in the simulated pen, `steps` cycles long.
 
     The non-reactive behaviour drives (as the robot's agent does before it turns curious); the
     log has the fields and meta a robot run writes that replay reads, so `curio replay` can be
     tried and benchmarked without a robot. The simulation runs under `lax.scan`.
+
+    `holds`, (first, end) cycle ranges (end excluded), stands in for the robot's watchdog: on
+    those cycles the world gets the stop instead of the agent's command, the agent is told so
+    with `not_taken`, and the log marks them `stopped`, as `curio.robot.loop.Loop` does.
 
     Returns:
       the log directory (`out`).
@@ -471,18 +491,26 @@ def simulate_log(
     ws = env.reset(k_env)
     astate = agent.init(k_agent, ws.obs)
 
+    held = np.zeros(steps, bool)
+    for first, end in holds:
+        held[first:end] = True
+
     @jax.jit
-    def run(carry, keys):
-        def step(c, k):
-            ws, a = c
+    def run(carry, xs):
+        def step(c, x):
+            (ws, a), (k, hold) = c, x
             a, command, info = agent.act(a, ws.obs, k)
+            command = jnp.where(hold, jnp.zeros_like(command), command)  # the hold's stop
             ws = env.step(ws, command)
-            return (ws, a), info
+            stopped = agent.not_taken(a, jnp.zeros(2, jnp.float32))
+            a = jax.tree.map(lambda s, n: jnp.where(hold, s, n), stopped, a)
+            return (ws, a), (info, command)
 
-        return jax.lax.scan(step, carry, keys)
+        return jax.lax.scan(step, carry, xs)
 
-    _, infos = run((ws, astate), jax.random.split(k_run, steps))
+    _, (infos, commands) = run((ws, astate), (jax.random.split(k_run, steps), jnp.asarray(held)))
     infos = jax.tree.map(np.asarray, infos)
+    commands = np.asarray(commands, np.float32)
     meta = {
         "model": "simulated pen",
         "dt": float(env.dt),
@@ -507,7 +535,11 @@ def simulate_log(
             },
         )
         for t in range(steps):
-            record = {"cycle": np.int64(t), "stopped": np.bool_(False)}
+            record = {
+                "cycle": np.int64(t),
+                "command": commands[t],
+                "stopped": np.bool_(held[t]),
+            }
             for name, value in infos._asdict().items():
                 if isinstance(value, dict):
                     for k, v in value.items():

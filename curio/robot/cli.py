@@ -550,7 +550,8 @@ def _run_prepared(
                 curious_start_cycle=curious_start,
             )
             ckpt = Checkpointer(out / "checkpoints", max_to_keep=rc.checkpoint_keep)
-            extra = dict(checkpointer=ckpt, not_taken=agent.not_taken)
+            # a held cycle is learned as the stop the wheels did (the loop's warm-up compiles it)
+            extra = dict(checkpointer=ckpt, not_taken=jax.jit(agent.not_taken))
         writer = log.Writer(out / "log", meta, chunk_records=rc.log_chunk_records)
         loop = Loop(
             step=step,

@@ -20,10 +20,13 @@ once, from its own thread, and holds the wheels stopped while any of these lasts
   back;
 - an exception in the loop, SIGINT or SIGTERM, and the shutdown itself.
 
-A cycle whose command the watchdog held was not carried out: the wheels stood still, not what
-the agent chose. `Loop(not_taken=fn)` tells the agent so before its next step (the surprise
-agent then learns nothing from that transition and cuts its traces, as `curio replay` does
-with such a cycle).
+A cycle whose command the watchdog or the driver held was not carried out: the wheels were
+stopped by the hold's Drive Direct (0, 0), not driven as the agent chose. `Loop(not_taken=fn)`
+tells the agent so before its next step, `fn(state, executed)`, with `executed` the [left,
+right] m/s the wheels did: (0, 0), or NaN while the serial port is down (nothing reaches the
+Create then, the stop included, and it goes on with the last command it got). The agent learns
+from the executed action (`curio.agents.surprise.SurpriseAgent.not_taken`), and its next step
+reports what it learned from, so the log holds it for `curio replay`.
 
 The shutdown after any of them runs in a fixed order: stop the wheels, flush the log, write a
 checkpoint of the agent state, close the link (Passive; a Create 2 also gets Stop).
@@ -505,9 +508,11 @@ class Loop:
         (`curio.agents.checkpoint.Checkpointer`); the state is saved as a dict of its
         non-empty leaves by position.
       trainer: optional `fn(queue)` run on its own thread (see the module docstring).
-      not_taken: optional `(state) -> state`, applied after a cycle whose command the watchdog
-        held, so the next step knows the action it chose was not carried out (it must keep
-        every shape and dtype; `SurpriseAgent.not_taken`).
+      not_taken: optional `(state, executed) -> state`, applied after a cycle whose command
+        the watchdog or the driver held, with `executed` the [left, right] m/s the wheels did
+        instead (float32 [2]: (0, 0), or NaN while the port is down), so the next step learns
+        from the executed action (it must keep every shape and dtype, and is best jitted: `warm`
+        compiles it; `SurpriseAgent.not_taken`).
       observe: `(values, model) -> dict` of sensor observations, default `oi.observation`.
       safety: `(values) -> dict(wheel_drop, cliff, oi_mode)`, default `oi.safety`.
       packet_name: `(id, model) -> str`, default `oi.packet(id, model).name`.
@@ -627,6 +632,15 @@ class Loop:
         obs["image"] = frame.image
         return obs, sensors, frame
 
+    def executed_when_held(self) -> np.ndarray:
+        """What the wheels did on a cycle whose command was held: the hold's stop (0, 0), or
+        NaN where the port is down (the link is not connected, or the driver holds for `port`):
+        then not even the stop reached the Create."""
+        down = "port" in getattr(self.link, "holding", ())
+        if not down and hasattr(self.link, "stats"):
+            down = not self.link.stats().connected
+        return np.full(2, np.nan if down else 0.0, np.float32)
+
     def wait_ready(self, timeout: float) -> None:
         """Wait (start-up only) until the link and the camera have each given a frame."""
         deadline = time.monotonic() + timeout
@@ -648,6 +662,8 @@ class Loop:
 
         obs, _, _ = self.observation()
         jax.block_until_ready(self.step(self.state, obs, np.int32(0)))
+        if self.not_taken is not None:  # a jitted one compiles now, not in the first hold
+            jax.block_until_ready(self.not_taken(self.state, np.zeros(2, np.float32)))
         self._warm = True
 
     def run(self, duration: float | None = None, *, install_signals: bool = True) -> LoopSummary:
@@ -760,7 +776,7 @@ class Loop:
         newest = self.camera.latest()
         sent = self.watchdog.drive(left, right, camera_t=(newest or frame).t)
         if not sent and self.not_taken is not None:
-            self.state = self.not_taken(self.state)
+            self.state = self.not_taken(self.state, self.executed_when_held())
         safety = self.safety(sensors.values)
         mode = safety["oi_mode"]
         hold = getattr(self.link, "safety_hold", None)

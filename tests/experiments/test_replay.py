@@ -11,7 +11,7 @@ import pytest
 
 from curio.agents.surprise import AgentConfig, SurpriseAgent
 from curio.cli import main
-from curio.core import horde
+from curio.core import behavior, horde
 from curio.core.fast_horde import FastHorde
 from curio.experiments import replay, replay_kernel
 
@@ -70,19 +70,49 @@ def test_a_lost_chunk_cuts_the_stream_there(log_dir, tmp_path, capsys):
     assert "checked over the first 51 rows only" in printed
 
 
-def test_watchdog_holds_are_not_learned_from(log_dir, tmp_path):
+def test_held_cycles_replay_as_the_live_agent_learned_them(tmp_path):
+    # the wheels held for cycles 30-39 and 100: the agent learns each as the stop they did
+    out = replay.simulate_log(
+        tmp_path / "log", steps=STEPS, chunk_records=50, holds=((30, 40), (100, 101))
+    )
+    from curio import log as robot_log
+
+    records = robot_log.read(out).records
+    held = np.r_[30:40, 100]
+    np.testing.assert_array_equal(np.flatnonzero(records["stopped"]), held)
+    np.testing.assert_array_equal(records["command"][held], 0.0)
+    assert np.all(records["action"][held] != behavior.STOP)  # the behaviour chose to drive
+    tr = replay.load_transitions(out)
+    assert tr.skipped == 0  # learned from, not skipped
+    # row c + 1 is cycle c (row 0: the initial features): the transition from a held cycle
+    # is learned with the stop, μ = 1, and every other one with the action chosen
+    np.testing.assert_array_equal(tr.action[held + 1], behavior.STOP)
+    np.testing.assert_array_equal(tr.mu[held + 1], 1.0)
+    others = np.setdiff1d(np.arange(STEPS - 1), held)
+    np.testing.assert_array_equal(tr.action[others + 1], records["action"][others])
+    np.testing.assert_array_equal(tr.mu[others + 1], records["mu"][others])
+    agent = SurpriseAgent(AgentConfig())
+    exact = replay.replay(tr, agent.horde, agent.pi, engine="exact")
+    assert exact.max_delta_error == 0.0 and tr.check_until is None  # every row, holds included
+    assert np.abs(exact.delta[held + 1]).max() > 0  # δ after the holds was compared, not 0 = 0
+    fast = replay.replay(tr, agent.horde, agent.pi, engine="scan")
+    assert fast.max_delta_error < 1e-6 * (1 + np.abs(fast.delta).max())
+
+
+def test_an_older_log_without_the_executed_action_skips_its_held_cycles(log_dir, tmp_path):
     from curio import log as robot_log
 
     lg = robot_log.read(log_dir)
     out = tmp_path / "held"
     with robot_log.Writer(out, lg.meta, chunk_records=100) as w:
         for t in range(len(lg)):
-            record = {k: v[t] for k, v in lg.records.items()}
+            record = {k: v[t] for k, v in lg.records.items() if not k.startswith("learned_")}
             record["stopped"] = np.bool_(30 <= t < 40)
             w.append(record)
     (out / "initial.json").write_text((log_dir / "initial.json").read_text())
     tr = replay.load_transitions(out)
-    assert tr.skipped == 10
+    # as its agent learned: nothing from a held cycle (μ NaN, the traces cut)
+    assert tr.skipped == 10 and np.isnan(tr.mu[31:41]).all()
 
 
 def test_a_wide_horde_learns_the_same_with_the_fast_path(log_dir):

@@ -225,13 +225,20 @@ def test_end_to_end_on_the_fake_create_with_every_fault(tmp_path):
     assert np.any(sent != 0)
     assert (out / "checkpoints").is_dir() and any((out / "checkpoints").iterdir())
 
-    # the agent learned nothing from the cycles the watchdog held, as a replay skips them: the
-    # replayed δ is the logged δ, every fault notwithstanding
+    # the agent learned each cycle the watchdog or the driver held as the stop the wheels did
+    # (μ = 1), or skipped it where the port was down and nothing reached them; a replay learns
+    # the same: the replayed δ is the logged δ, every fault notwithstanding
     from curio.agents.surprise import SurpriseAgent
+    from curio.core import behavior
     from curio.experiments import replay
 
     tr = replay.load_transitions(out / "log")
-    assert tr.skipped >= int(got.records["stopped"][:-1].sum()) > 0
+    held = np.flatnonzero(got.records["stopped"][:-1])  # row c + 1 is cycle c (initial.json)
+    assert len(held) > 0 and tr.skipped <= len(held)
+    learned = held[np.isfinite(tr.mu[held + 1])]
+    assert len(learned) > 0  # the stall and the dead camera held a connected port
+    np.testing.assert_array_equal(tr.action[learned + 1], behavior.STOP)
+    np.testing.assert_array_equal(tr.mu[learned + 1], 1.0)
     agent = SurpriseAgent(cli.parse_config(got.meta["config_text"]).agent)
     assert replay.replay(tr, agent.horde, agent.pi, engine="exact").max_delta_error == 0.0
 
