@@ -13,8 +13,8 @@ import pytest
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "curio"
 
-# what each part of curio may import of curio itself (its own modules always); a part not
-# listed here (curio/cli.py, the command's glue) may import everything
+# what each part of curio may import of curio itself (its own modules always); `cli`, the
+# command line's glue, sits on top and may import every part, and no part may import it
 ALLOWED = {
     "core": {"core"},
     "reference": {"reference"},
@@ -26,6 +26,7 @@ ALLOWED = {
     "robot": {"core", "agents", "envs", "config", "log"},  # envs: the fake Create's world
     "experiments": {"core", "models", "envs", "agents", "reference", "config", "log"},
 }
+ALLOWED["cli"] = set(ALLOWED) | {"compile_cache"}
 
 
 def _part(path: pathlib.Path) -> str:
@@ -85,6 +86,16 @@ def test_the_check_sees_an_import_hidden_inside_a_function(tmp_path):
         assert _violations(fake) == ["curio/robot/shell.py:2 imports curio.experiments"]
     finally:
         ROOT, PACKAGE = saved
+
+
+def test_nothing_imports_the_command_line_and_only_it_parses_arguments():
+    assert all("cli" not in allowed for part, allowed in ALLOWED.items() if part != "cli")
+    parsing = [
+        str(path.relative_to(ROOT))
+        for path in sorted(PACKAGE.rglob("*.py"))
+        if _part(path) != "cli" and "argparse" in path.read_text()
+    ]
+    assert parsing == []  # robot/ and experiments/ hold library code; the commands, cli/
 
 
 @pytest.mark.parametrize("module", ["curio.core", "curio.agents.surprise", "curio.log"])

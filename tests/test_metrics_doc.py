@@ -14,7 +14,7 @@ NAMED = set(re.findall(r"`([A-Za-z0-9_.<>]+)`", DOC)) | set(re.findall(r'"([a-z0
 
 
 def test_every_robot_metric_is_documented():
-    from curio.robot.cli import METRIC_KEYS
+    from curio.robot.session import METRIC_KEYS
 
     assert [k for k in METRIC_KEYS if k not in NAMED] == []
 

@@ -13,5 +13,6 @@ a learner learns. Modules (imported on use, so that `import curio.robot` stays l
 - `loop`: the 30 ms loop with its watchdog.
 - `fake`: a fake Create that speaks the Open Interface byte for byte on a pseudo-terminal.
 - `view`: the live terminal view of a run.
-- `cli`: the `curio robot` command.
+- `session`: a robot run (its config, faults, output directory and metrics), which the
+  `curio robot` command (`curio.cli.robot`) starts.
 """

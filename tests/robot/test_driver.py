@@ -232,7 +232,7 @@ def test_overruns_and_an_exception_in_the_loop_stop_the_wheels_through_the_drive
     import jax.numpy as jnp
 
     from curio import log
-    from curio.robot import cli
+    from curio.robot import session
     from curio.robot.loop import Loop, RobotConfig
     from tests.robot.test_loop import _STEP, FakeCamera
 
@@ -259,7 +259,7 @@ def test_overruns_and_an_exception_in_the_loop_stop_the_wheels_through_the_drive
             loop.run(duration=10.0, install_signals=False)
     assert wait_until(lambda: link._closed)
     holds = list(loop.watchdog.stops)
-    got = cli.cause_latencies([], robot.drive_receipts(), holds=holds)
+    got = session.cause_latencies([], robot.drive_receipts(), holds=holds)
     assert set(got) >= {"overrun", "exception"}, holds
     for cause in ("overrun", "exception"):  # a stop reached the wheels after each
         assert all(0 <= ms < math.inf for ms in got[cause]), (cause, got)

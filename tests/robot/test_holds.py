@@ -13,7 +13,7 @@ import numpy as np
 from curio import log
 from curio.agents.surprise import SurpriseAgent
 from curio.core import behavior
-from curio.robot import cli, oi
+from curio.robot import oi, session
 from curio.robot.loop import RobotConfig, Watchdog
 from curio.robot.types import Frame, LinkStats, SensorFrame
 from tests.robot.test_loop import ClockLink, make_loop
@@ -88,7 +88,7 @@ def test_a_hold_while_the_port_is_down_has_no_known_executed_action(tmp_path):
 
 
 def _agent_and_obs():
-    config = cli.load_config(ROOT / "configs" / "robot_create.toml")
+    config = session.load_config(ROOT / "configs" / "robot_create.toml")
     agent = SurpriseAgent(config.agent)
     model = oi.MODELS["create2"]
 
@@ -176,10 +176,10 @@ def test_an_unknown_or_foreign_executed_command_is_skipped_not_guessed():
 def test_robot_configs_take_the_camera_limit_and_refuse_a_bad_one(tmp_path):
     text = (ROOT / "configs" / "robot_create.toml").read_text()
     # two frame periods of a 30 fps webcam
-    assert cli.parse_config(text).robot.camera_stale_s == 0.067 == RobotConfig().camera_stale_s
+    assert session.parse_config(text).robot.camera_stale_s == 0.067 == RobotConfig().camera_stale_s
     bad = text.replace("camera_stale_s = 0.067", "camera_stale_s = 0.0")
     try:
-        cli.parse_config(bad, "bad.toml")
+        session.parse_config(bad, "bad.toml")
     except ValueError as err:
         assert "camera_stale_s" in str(err)
     else:

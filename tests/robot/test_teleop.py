@@ -15,7 +15,7 @@ import pytest
 from curio import log
 from curio.agents import keyboard
 from curio.experiments import rooms
-from curio.robot import cli, teleop
+from curio.robot import session, teleop
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 
@@ -130,7 +130,7 @@ def test_driving_the_fake_create_records_demonstrations_for_the_rooms(tmp_path):
             yield ch
 
     out = tmp_path / "drive"
-    code = cli.run(
+    code = session.run(
         port="fake", camera="fake", duration=4.0, out=out, teleop=True, keys=keys(), view=False
     )
     assert code == 0

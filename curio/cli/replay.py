@@ -1,12 +1,19 @@
-"""The `curio replay` command: rerun learners over a robot log far faster than real time."""
+"""The `curio replay` command: rerun learners over a robot log far faster than real time.
+
+Only argparse and the standard library at the top: the replay (`curio.experiments.replay`) is
+imported when it runs.
+"""
 
 from __future__ import annotations
 
 import argparse
 import sys
 
+__all__ = ["add_parser"]
 
-def add_parser(sub) -> None:
+
+def add_parser(sub) -> argparse.ArgumentParser:
+    """Add the `replay` sub-command to `sub`."""
     p = sub.add_parser(
         "replay",
         help="rerun the learners over a robot log (or a simulated one) under lax.scan",
@@ -40,6 +47,7 @@ def add_parser(sub) -> None:
     )
     p.add_argument("--json", metavar="FILE", help="write the figures as JSON")
     p.set_defaults(run=_run)
+    return p
 
 
 def _run(args: argparse.Namespace) -> int:

@@ -1,6 +1,7 @@
 """`curio rooms`: seed B's prediction-error curiosity in the corridor with six rooms.
 
-Only argparse and the standard library at the top: the experiment is imported when it runs.
+Only argparse and the standard library at the top: the experiment (`curio.experiments.rooms`)
+is imported when it runs.
 """
 
 from __future__ import annotations

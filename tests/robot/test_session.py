@@ -1,7 +1,8 @@
-"""`curio robot`: its config, its arguments, its output directory, and a run on the fake Create.
+"""A robot run (`curio.robot.session`): its config, its stop latencies, and runs on the fake Create.
 
 The end-to-end test runs the real command on the fake Create on a pseudo-terminal with every
-fault kind, and checks what metrics.json and the log say happened (never how fast).
+fault kind, and checks what metrics.json and the log say happened (never how fast). The
+command's arguments are tested in tests/cli/test_robot.py.
 """
 
 from __future__ import annotations
@@ -18,8 +19,7 @@ import time
 import numpy as np
 import pytest
 
-from curio import cli as curio_cli
-from curio.robot import cli
+from curio.robot import session
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 CONFIG = ROOT / "configs" / "robot_create.toml"
@@ -28,7 +28,7 @@ CONFIG = ROOT / "configs" / "robot_create.toml"
 def test_the_shipped_config_is_seed_as_agent_and_a_30_ms_robot():
     from curio.experiments import surprise
 
-    config = cli.load_config(CONFIG)
+    config = session.load_config(CONFIG)
     pen = surprise.load_config(ROOT / "configs" / "surprise_pen.toml")
     assert config.agent == pen.agent  # the same agent as the simulated experiment
     r = config.robot
@@ -67,78 +67,8 @@ def test_a_bad_config_names_the_file_and_the_key(tmp_path, text, message):
     path = tmp_path / "c.toml"
     path.write_text(text)
     with pytest.raises(ValueError, match=message) as err:
-        cli.load_config(path)
+        session.load_config(path)
     assert str(path) in str(err.value)
-
-
-def test_arguments_are_checked_before_anything_starts(tmp_path, capsys):
-    parse = curio_cli.build_parser().parse_args
-    args = parse(["robot", "--port", "fake", "--faults", "all"])
-    assert (args.model, args.camera, args.faults, args.config) == (
-        "create2",
-        None,
-        "all",
-        cli.DEFAULT_CONFIG,
-    )
-    assert parse(["robot", "--port", "fake", "--faults", "stall,drop"]).faults == ["stall", "drop"]
-    for bad in (["--faults", "fire"], ["--duration", "-1"], ["--model", "roomba"]):
-        with pytest.raises(SystemExit):
-            parse(["robot", "--port", "fake", *bad])
-    assert "unknown fault kind(s) ['fire']" in capsys.readouterr().err
-    out = tmp_path / "run"
-    for argv, message in [
-        (["--port", "/dev/null", "--faults", "stall"], "--faults needs --port fake"),
-        (["--port", "/dev/null", "--camera", "fake"], "--camera fake needs --port fake"),
-        (["--port", "fake", "--config", str(tmp_path / "no.toml")], "cannot read the config"),
-    ]:
-        code = curio_cli.main(["robot", *argv, "--out", str(out)])
-        assert code == 2 and message in capsys.readouterr().err
-    assert not (out / "log").exists()  # nothing started, nothing written
-
-
-def test_out_on_a_file_is_a_clear_error_and_a_failed_start_leaves_nothing(tmp_path, capsys):
-    (tmp_path / "file").write_text("mine")
-    for out in (tmp_path / "file", tmp_path / "file" / "run"):
-        code = curio_cli.main(["robot", "--port", "fake", "--out", str(out), "--duration", "1"])
-        assert code == 2 and "is a file, not a directory" in capsys.readouterr().err
-    assert (tmp_path / "file").read_text() == "mine"
-    # no such camera: the start fails after writing config.toml; it is gone, so a retry runs
-    out = tmp_path / "run"
-    argv = ["robot", "--port", "/nonexistent/tty", "--camera", str(tmp_path / "no.avi")]
-    for _ in range(2):
-        code = curio_cli.main([*argv, "--out", str(out), "--quiet"])
-        err = capsys.readouterr().err
-        assert code == 1 and "cannot open camera" in err and "already holds" not in err
-        assert not any(out.iterdir())
-
-
-def test_ctrl_c_before_the_loop_runs_ends_with_one_line_and_leaves_nothing(
-    tmp_path, capsys, monkeypatch
-):
-    from curio.robot import fake
-
-    def interrupted(*args, **kwargs):  # Ctrl-C while the fake starts (or the agent compiles)
-        raise KeyboardInterrupt
-
-    monkeypatch.setattr(fake, "spawn", interrupted)
-    out = tmp_path / "run"
-    code = curio_cli.main(["robot", "--port", "fake", "--out", str(out), "--quiet"])
-    err = capsys.readouterr().err.strip().splitlines()
-    assert code == 130 and err[-1] == "curio robot: interrupted; the wheels are stopped"
-    assert not any("Traceback" in line for line in err)
-    assert not any(out.iterdir())  # and a retry is not blocked
-
-
-def test_a_used_out_directory_is_refused_and_kept(tmp_path, capsys):
-    out = tmp_path / "run"
-    (out / "log").mkdir(parents=True)
-    (out / "log" / "meta.json").write_text("{}")
-    (out / "notes.txt").write_text("mine")
-    code = curio_cli.main(["robot", "--port", "fake", "--out", str(out), "--duration", "1"])
-    assert code == 2 and "already holds a run (log)" in capsys.readouterr().err
-    assert (out / "log" / "meta.json").read_text() == "{}"
-    cli._prepare_out(out, overwrite=True)  # --overwrite: only what curio robot writes goes
-    assert not (out / "log").exists() and (out / "notes.txt").read_text() == "mine"
 
 
 def test_stop_latency_is_from_each_stalls_start_to_the_next_zero_drive():
@@ -148,19 +78,9 @@ def test_stop_latency_is_from_each_stalls_start_to_the_next_zero_drive():
         {"kind": "stall", "t_start": 5.0, "t_end": 5.3},
     ]
     receipts = [(1.9, 0, 0), (2.05, 200, 200), (2.095, 0, 0), (2.2, 0, 0), (5.04, 0, 0)]
-    np.testing.assert_allclose(cli.stop_latencies(events, receipts), [95.0, 40.0])
-    assert cli.stop_latencies(events[:2], [(1.0, 0, 0)]) == [math.inf]
-    assert cli.stop_latencies(events[:1], receipts) == []
-
-
-def test_the_robot_module_imports_only_the_standard_library_at_its_top():
-    code = (
-        "import sys, curio.robot.cli; "
-        "heavy = [m for m in ('jax', 'numpy', 'cv2', 'serial') if m in sys.modules]; "
-        "print(heavy)"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
-    assert out.stdout.strip() == "[]", out.stderr
+    np.testing.assert_allclose(session.stop_latencies(events, receipts), [95.0, 40.0])
+    assert session.stop_latencies(events[:2], [(1.0, 0, 0)]) == [math.inf]
+    assert session.stop_latencies(events[:1], receipts) == []
 
 
 def test_end_to_end_on_the_fake_create_with_every_fault(tmp_path):
@@ -185,8 +105,8 @@ def test_end_to_end_on_the_fake_create_with_every_fault(tmp_path):
     proc = subprocess.run(command, capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert proc.returncode == 0, proc.stderr[-4000:]
     metrics = json.loads((out / "metrics.json").read_text())
-    assert tuple(metrics) == cli.METRIC_KEYS
-    assert set(metrics["faults_injected"]) == set(cli.FAULT_KINDS)
+    assert tuple(metrics) == session.METRIC_KEYS
+    assert set(metrics["faults_injected"]) == set(session.FAULT_KINDS)
     assert metrics["cycles"] > 0 and metrics["log_records"] == metrics["cycles"]
     assert metrics["reconnects"] >= 1 and metrics["stale_stops"] >= 1
     assert metrics["parse_errors"] >= 1  # noise, bad checksums and dropped bytes were seen
@@ -216,7 +136,9 @@ def test_end_to_end_on_the_fake_create_with_every_fault(tmp_path):
     np.testing.assert_array_equal(got.records["cycle"], np.arange(metrics["cycles"]))
     assert got.meta["model"] == "create2" and got.meta["gvf_names"] == ["rotation", "forward"]
     assert got.meta["feature_groups"] == {"trace": [16, 1], "pixels": [1600, 100]}
-    assert cli.parse_config(got.meta["config_text"]) == cli.load_config(CONFIG)  # for replay
+    assert session.parse_config(got.meta["config_text"]) == session.load_config(
+        CONFIG
+    )  # for replay
     assert got.records["x/pixels"].shape == (metrics["cycles"], 100)
     assert got.records["z"].shape == (metrics["cycles"], 2)
     assert got.records["stopped"].any()  # the stall and the disconnect held the wheels
@@ -239,7 +161,7 @@ def test_end_to_end_on_the_fake_create_with_every_fault(tmp_path):
     assert len(learned) > 0  # the stall and the dead camera held a connected port
     np.testing.assert_array_equal(tr.action[learned + 1], behavior.STOP)
     np.testing.assert_array_equal(tr.mu[learned + 1], 1.0)
-    agent = SurpriseAgent(cli.parse_config(got.meta["config_text"]).agent)
+    agent = SurpriseAgent(session.parse_config(got.meta["config_text"]).agent)
     assert replay.replay(tr, agent.horde, agent.pi, engine="exact").max_delta_error == 0.0
 
 

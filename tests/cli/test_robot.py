@@ -1,0 +1,97 @@
+"""`curio robot`'s arguments and exit codes: checked before anything starts, a failed start or a
+Ctrl-C leaves nothing behind, a used --out is refused; and the command imports no heavy package."""
+
+from __future__ import annotations
+
+import pathlib
+import subprocess
+import sys
+
+import pytest
+
+from curio import cli as curio_cli
+from curio.robot import session
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+
+
+def test_arguments_are_checked_before_anything_starts(tmp_path, capsys):
+    parse = curio_cli.build_parser().parse_args
+    args = parse(["robot", "--port", "fake", "--faults", "all"])
+    assert (args.model, args.camera, args.faults, args.config) == (
+        "create2",
+        None,
+        "all",
+        session.DEFAULT_CONFIG,
+    )
+    assert parse(["robot", "--port", "fake", "--faults", "stall,drop"]).faults == ["stall", "drop"]
+    for bad in (["--faults", "fire"], ["--duration", "-1"], ["--model", "roomba"]):
+        with pytest.raises(SystemExit):
+            parse(["robot", "--port", "fake", *bad])
+    assert "unknown fault kind(s) ['fire']" in capsys.readouterr().err
+    out = tmp_path / "run"
+    for argv, message in [
+        (["--port", "/dev/null", "--faults", "stall"], "--faults needs --port fake"),
+        (["--port", "/dev/null", "--camera", "fake"], "--camera fake needs --port fake"),
+        (["--port", "fake", "--config", str(tmp_path / "no.toml")], "cannot read the config"),
+    ]:
+        code = curio_cli.main(["robot", *argv, "--out", str(out)])
+        assert code == 2 and message in capsys.readouterr().err
+    assert not (out / "log").exists()  # nothing started, nothing written
+
+
+def test_out_on_a_file_is_a_clear_error_and_a_failed_start_leaves_nothing(tmp_path, capsys):
+    (tmp_path / "file").write_text("mine")
+    for out in (tmp_path / "file", tmp_path / "file" / "run"):
+        code = curio_cli.main(["robot", "--port", "fake", "--out", str(out), "--duration", "1"])
+        assert code == 2 and "is a file, not a directory" in capsys.readouterr().err
+    assert (tmp_path / "file").read_text() == "mine"
+    # no such camera: the start fails after writing config.toml; it is gone, so a retry runs
+    out = tmp_path / "run"
+    argv = ["robot", "--port", "/nonexistent/tty", "--camera", str(tmp_path / "no.avi")]
+    for _ in range(2):
+        code = curio_cli.main([*argv, "--out", str(out), "--quiet"])
+        err = capsys.readouterr().err
+        assert code == 1 and "cannot open camera" in err and "already holds" not in err
+        assert not any(out.iterdir())
+
+
+def test_ctrl_c_before_the_loop_runs_ends_with_one_line_and_leaves_nothing(
+    tmp_path, capsys, monkeypatch
+):
+    from curio.robot import fake
+
+    def interrupted(*args, **kwargs):  # Ctrl-C while the fake starts (or the agent compiles)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(fake, "spawn", interrupted)
+    out = tmp_path / "run"
+    code = curio_cli.main(["robot", "--port", "fake", "--out", str(out), "--quiet"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 130 and err[-1] == "curio robot: interrupted; the wheels are stopped"
+    assert not any("Traceback" in line for line in err)
+    assert not any(out.iterdir())  # and a retry is not blocked
+
+
+def test_a_used_out_directory_is_refused_and_kept(tmp_path, capsys):
+    out = tmp_path / "run"
+    (out / "log").mkdir(parents=True)
+    (out / "log" / "meta.json").write_text("{}")
+    (out / "notes.txt").write_text("mine")
+    code = curio_cli.main(["robot", "--port", "fake", "--out", str(out), "--duration", "1"])
+    assert code == 2 and "already holds a run (log)" in capsys.readouterr().err
+    assert (out / "log" / "meta.json").read_text() == "{}"
+    session._prepare_out(out, overwrite=True)  # --overwrite: only what curio robot writes goes
+    assert not (out / "log").exists() and (out / "notes.txt").read_text() == "mine"
+
+
+@pytest.mark.parametrize("module", ["curio.cli.robot", "curio.robot.session", "curio.cli"])
+def test_the_robot_command_imports_only_the_standard_library_at_its_top(module):
+    # the whole parser too: `curio --help` and a bad argument load no JAX, NumPy or OpenCV
+    code = (
+        f"import sys, {module}, curio.cli; curio.cli.build_parser(); "
+        "heavy = [m for m in ('jax', 'numpy', 'cv2', 'serial') if m in sys.modules]; "
+        "print(heavy)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
+    assert out.stdout.strip() == "[]", out.stderr
