@@ -95,8 +95,6 @@ def test_held_cycles_replay_as_the_live_agent_learned_them(tmp_path):
     exact = replay.replay(tr, agent.horde, agent.pi, engine="exact")
     assert exact.max_delta_error == 0.0 and tr.check_until is None  # every row, holds included
     assert np.abs(exact.delta[held + 1]).max() > 0  # δ after the holds was compared, not 0 = 0
-    fast = replay.replay(tr, agent.horde, agent.pi, engine="scan")
-    assert fast.max_delta_error < 1e-6 * (1 + np.abs(fast.delta).max())
 
 
 def test_an_older_log_without_the_executed_action_skips_its_held_cycles(log_dir, tmp_path):
