@@ -302,8 +302,13 @@ def test_every_cycle_is_logged_and_commanded(tmp_path):
     assert np.all(np.diff(got.records["t"]) > 0)
     assert np.isnan(got.records["period_ms"][0]) and np.all(got.records["period_ms"][1:] > 0)
     assert np.all(got.records["sensor_age_ms"] >= 0)
-    # the shutdown: the wheels stopped, then the log flushed, a checkpoint, the link closed
-    assert calls[-5:] == ["stop", "flush", "checkpoint", "close", "log closed"]
+    # the shutdown: the wheels stopped, then the log flushed, a checkpoint, the link closed. On a
+    # slow machine the watchdog may repeat its stop (every 100 ms) while the log flushes: the
+    # repeats may fall anywhere after the first stop, which must come before everything else
+    flush = calls.index("flush")
+    assert calls[flush - 1] == "stop"
+    after = [c for c in calls[flush:] if c != "stop"]
+    assert after == ["flush", "checkpoint", "close", "log closed"]
     assert rec.saved[0] == n - 1
     assert int(next(iter(rec.saved[1].values()))) == n  # the state after the last cycle
     metrics = loop.metrics()
@@ -532,9 +537,11 @@ def test_checkpoints_are_written_beside_the_loop_and_at_the_end(tmp_path):
             def save(self, step, tree):
                 saved.append((step, threading.current_thread().name))
                 ckpt.save(step, tree)
+                if len(saved) == 3:  # three beside the loop, however slow the machine: then stop
+                    loop.request_stop()
 
         loop.checkpointer = Noting()
-        summary = loop.run(duration=0.6, install_signals=False)
+        summary = loop.run(duration=30.0, install_signals=False)
         steps = [s for s, _ in saved]
         assert len(steps) >= 3 and steps == sorted(set(steps))  # increasing, none twice
         assert {name for _, name in saved[:-1]} == {"curio-checkpoint"}  # beside the loop
