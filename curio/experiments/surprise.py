@@ -421,9 +421,16 @@ def _truth(truth_all, worlds, start: int, end: int, rc: RunConfig) -> np.ndarray
     for lo in range(0, sampled.size, _TRUTH_BLOCK):
         block = sampled[lo : lo + _TRUTH_BLOCK]
         padded = np.pad(block, (0, _TRUTH_BLOCK - block.size), mode="edge")
-        picked = jax.tree.map(lambda a, idx=padded: a[:, :, idx], worlds)
+        picked = _pick(worlds, jnp.asarray(padded, jnp.int32))
         out[:, :, block] = np.asarray(truth_all(picked))[:, :, : block.size]
     return out
+
+
+@jax.jit
+def _pick(worlds, steps: jax.Array):
+    """The worlds' states at `steps` of the chunk (axis 2), as one jitted gather: taken op by op,
+    every leaf's indexing dispatched several small programs, about 6 s of a demo run."""
+    return jax.tree.map(lambda a: a[:, :, steps], worlds)
 
 
 # sample steps whose truth one call estimates (a chunk of the shipped config samples 20 to 120)
