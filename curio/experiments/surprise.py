@@ -33,6 +33,7 @@ from curio.config import check_table
 from curio.core.behavior import ROTATE_CCW
 from curio.experiments import console
 from curio.experiments import surprise_metrics as sm
+from curio.experiments import surprise_plots as plots
 
 __all__ = ["RunConfig", "SurpriseConfig", "load_config", "run", "surprise_held"]
 
@@ -387,9 +388,9 @@ def run(
     metrics = sm.compute_metrics(ts, schedule)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
     with console.stage("drawing figure2.png, figure3.png and relearning.png", enabled=progress):
-        sm.plot_figure2(ts, schedule, out / "figure2.png")
-        sm.plot_figure3(ts, schedule, out / "figure3.png")
-        sm.plot_relearning(ts, schedule, out / "relearning.png")
+        plots.plot_figure2(ts, schedule, out / "figure2.png")
+        plots.plot_figure3(ts, schedule, out / "figure3.png")
+        plots.plot_relearning(ts, schedule, out / "relearning.png")
     return metrics
 
 

@@ -13,6 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from curio.experiments import surprise_metrics as sm
+from curio.experiments import surprise_plots as sp
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 NAN = math.nan
@@ -374,7 +375,7 @@ def test_bad_types_and_values_are_named():
     with pytest.raises(ValueError, match="'action_control'"):
         sm.compute_metrics(ts, METRIC_SCHED)
     with pytest.raises(ValueError, match="'z'"):
-        sm.plot_figure2({**hand_built_ts(), "z": np.zeros((2, 401, 2))}, METRIC_SCHED, "x.png")
+        sp.plot_figure2({**hand_built_ts(), "z": np.zeros((2, 401, 2))}, METRIC_SCHED, "x.png")
 
 
 def test_relearn_step_checks_its_input():
@@ -443,7 +444,7 @@ def synthetic_run(n_seeds):
 
 
 @pytest.mark.parametrize(("n_seeds", "seed"), [(1, 0), (3, 2)])
-@pytest.mark.parametrize("plot", [sm.plot_figure2, sm.plot_figure3])
+@pytest.mark.parametrize("plot", [sp.plot_figure2, sp.plot_figure3])
 def test_plots_write_png(tmp_path, plot, n_seeds, seed):
     path = plot(synthetic_run(n_seeds), PLOT_SCHED, tmp_path / "sub" / "figure.png", seed=seed)
     data = path.read_bytes()
@@ -452,11 +453,11 @@ def test_plots_write_png(tmp_path, plot, n_seeds, seed):
 
 @pytest.mark.parametrize("n_seeds", [1, 3])
 def test_relearning_plot_writes_png(tmp_path, n_seeds):
-    path = sm.plot_relearning(synthetic_run(n_seeds), PLOT_SCHED, tmp_path / "relearning.png")
+    path = sp.plot_relearning(synthetic_run(n_seeds), PLOT_SCHED, tmp_path / "relearning.png")
     assert path.read_bytes().startswith(PNG_SIGNATURE)
 
 
-@pytest.mark.parametrize("plot", [sm.plot_figure2, sm.plot_figure3])
+@pytest.mark.parametrize("plot", [sp.plot_figure2, sp.plot_figure3])
 def test_plots_of_a_never_surprised_seed(tmp_path, plot):
     path = plot(hand_built_ts(), METRIC_SCHED, str(tmp_path / "figure.png"), seed=1)
     assert path.read_bytes().startswith(PNG_SIGNATURE)
@@ -465,7 +466,7 @@ def test_plots_of_a_never_surprised_seed(tmp_path, plot):
 @pytest.mark.parametrize("seed", [-1, 3, 1.0, True])
 def test_plot_seed_out_of_range(tmp_path, seed):
     with pytest.raises(ValueError, match="seed"):
-        sm.plot_figure3(synthetic_run(3), PLOT_SCHED, tmp_path / "x.png", seed=seed)
+        sp.plot_figure3(synthetic_run(3), PLOT_SCHED, tmp_path / "x.png", seed=seed)
 
 
 def test_longest_run():
@@ -496,20 +497,20 @@ def test_nan_quantiles_agree_with_numpy():
     rows[:, 4] = np.nan  # a column with no value at all
     with np.errstate(all="ignore"), pytest.warns(RuntimeWarning):
         want = np.nanpercentile(rows, [25, 50, 75], axis=0)
-    np.testing.assert_allclose(sm._nan_quantiles(rows, (0.25, 0.5, 0.75)), want, rtol=1e-12)
+    np.testing.assert_allclose(sp._nan_quantiles(rows, (0.25, 0.5, 0.75)), want, rtol=1e-12)
 
 
 def test_binned_keeps_every_spike():
     values = np.zeros(95)
     values[57] = 3.0
-    peaks, starts = sm._binned(values, 10)
+    peaks, starts = sp._binned(values, 10)
     np.testing.assert_array_equal(starts, np.arange(0, 95, 10))
     assert peaks[5] == 3.0 and peaks.sum() == 3.0
 
 
 def test_import_does_not_pull_in_matplotlib():
     code = (
-        "import sys, curio.experiments.surprise_metrics\n"
+        "import sys, curio.experiments.surprise_metrics, curio.experiments.surprise_plots\n"
         "bad = sorted(m for m in sys.modules if m.split('.')[0] == 'matplotlib')\n"
         "assert not bad, bad\n"
     )
