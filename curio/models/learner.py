@@ -7,7 +7,8 @@ states, the reward's running statistics), so each step jits and scans:
 - `imitation_step`: the Q-network to the demonstrator's one-hot targets;
 - `train_step`: the curious phase, one fully jitted step of autoencoder, forward model and
   Q-network on one batch: rewards recomputed with the current models, normalised, the Q-learning
-  loss, and (with a dream horizon) Q-learning on imagined roll-outs too.
+  loss, (with a dream horizon) Q-learning on imagined roll-outs too, and (given demonstrations
+  and a weight) DQfD's large-margin loss on them.
 
 Example:
 
@@ -31,7 +32,7 @@ from flax import nnx
 
 from curio.models import dqn, dream, replay
 from curio.models import reward as rw
-from curio.models.imitation import imitation_loss
+from curio.models.imitation import imitation_loss, margin_loss
 from curio.models.networks import Autoencoder, ForwardModel, QNetwork, to_float
 
 __all__ = ["REWARDS", "Learner", "LearnerConfig", "LearnerState", "TrainInfo"]
@@ -124,9 +125,10 @@ class TrainInfo(NamedTuple):
 
     ae_loss: jax.Array  # ½‖s − φ′(φ(s))‖², batch mean
     fm_loss: jax.Array  # ½‖φ(s′) − θ(φ(s), a)‖², batch and member mean
-    q_loss: jax.Array  # ½(y − Q(s, a))², batch mean
+    q_loss: jax.Array  # ½(y − Q(s, a))², batch mean (and the dreams'; without λ J_E)
     reward: jax.Array  # the raw intrinsic reward, batch mean
     dream_reward: jax.Array  # the imagined reward, mean (0 without dreams)
+    margin_loss: Any = 0.0  # DQfD's J_E on the demonstrations, batch mean (0 without them)
 
 
 class _Curiosity(nnx.Module):
@@ -312,16 +314,44 @@ class Learner:
         q = optax.apply_updates(state.q, updates)
         return state._replace(q=q, target_q=q, q_opt=opt), loss
 
-    def train_step(self, state: LearnerState, batch: replay.Batch, key: jax.Array):
+    def train_step(
+        self,
+        state: LearnerState,
+        batch: replay.Batch,
+        key: jax.Array,
+        demo: replay.Batch | None = None,
+        *,
+        demo_weight: float = 0.0,
+        demo_margin: float = 0.8,
+    ):
         """The curious phase's step: autoencoder, forward model and Q-network, one Adam step each.
 
         Rewards come from the current models (before this step's update), divided by the
         running std of the return; the Q-target is yₜ = rₜ + γ maxₐ Q̄(sₜ₊₁, a). With a dream
         horizon H, `dream_batch` roll-outs of H imagined steps start from the batch's first
-        states and their transitions add `dream_weight` × their Q-loss.
+        states and their transitions add `dream_weight` × their Q-loss. Given a batch of
+        demonstrations `demo` and `demo_weight` λ > 0, the Q-network's loss is
+
+            L = L_Q + λ J_E,   J_E = mean over demo of maxₐ [Q(s, a) + l(a_E, a)] − Q(s, a_E)
+
+        with l = `demo_margin` for a ≠ a_E, 0 else (DQfD's supervised loss, Hester et al.
+        2018, eq. 3 and 5, without its n-step and L2 terms). With λ = 0 or no `demo` the step
+        is the one without them, operation for operation.
+
+        Args:
+          state: the learner's state.
+          batch: on-line transitions [B, ...].
+          key: the dream roll-outs' key.
+          demo: demonstrations [B_E, ...] whose `action` is the demonstrator's, or None.
+          demo_weight: λ (a Python float: it is part of the compiled step).
+          demo_margin: the margin l (a Python float).
 
         Returns:
           (state, TrainInfo).
+
+        Note:
+          The paper switches from imitation to Q-learning and keeps nothing of the first;
+          `demo_weight` is curio's (docs/rooms.md).
         """
         cfg = self.config
         scale = self.scale(state)
@@ -367,6 +397,7 @@ class Learner:
                 cfg.gamma,
             )
         frames = to_float(batch.image)
+        supervised = demo is not None and demo_weight > 0
 
         def q_loss_fn(q_params):
             loss = dqn.q_loss(self._q(q_params, frames, batch.speeds), batch.action, y)
@@ -375,7 +406,19 @@ class Learner:
                 loss = loss + cfg.dream_weight * dqn.q_loss(q_img, imagined.action, y_img)
             return loss
 
-        q_loss, q_grads = jax.value_and_grad(q_loss_fn)(state.q)
+        if supervised:
+            demo_frames = to_float(demo.image)
+
+            def total_loss_fn(q_params):
+                q_demo = self._q(q_params, demo_frames, demo.speeds)
+                j_e = margin_loss(q_demo, demo.action, demo_margin)
+                loss = q_loss_fn(q_params)
+                return loss + demo_weight * j_e, (loss, j_e)
+
+            (_, (q_loss, j_e)), q_grads = jax.value_and_grad(total_loss_fn, has_aux=True)(state.q)
+        else:  # the paper's step, unchanged
+            q_loss, q_grads = jax.value_and_grad(q_loss_fn)(state.q)
+            j_e = jnp.float32(0.0)
         m_updates, model_opt = self.model_tx.update(m_grads, state.model_opt, state.model)
         q_updates, q_opt = self.q_tx.update(q_grads, state.q_opt, state.q)
         model = optax.apply_updates(state.model, m_updates)
@@ -395,4 +438,5 @@ class Learner:
             step=count,
             model_lag=lag,
         )
-        return new, TrainInfo(ae_loss, fm_loss, q_loss, jnp.mean(reward), dream_reward)
+        info = TrainInfo(ae_loss, fm_loss, q_loss, jnp.mean(reward), dream_reward, j_e)
+        return new, info

@@ -143,6 +143,13 @@ class CuriosityConfig:
       chunk: updates per jitted call (a progress line after each).
       q_learning_rate: Adam's step for the Q-network while curious (the imitation's is
         `learner.q_learning_rate`; Adam's moments carry over from the imitation).
+      imitation_weight: λ, the weight of DQfD's large-margin loss on the pre-training
+        demonstrations beside the Q-loss while curious (curio's; Hester et al. 2018). 0 is the
+        paper's: the imitation is left to Q-learning, which overwrites it. Only the learners
+        that start from the imitation (`imitation_curiosity`, `dream`) get it; `curiosity`
+        has seen no demonstrations.
+      imitation_margin: the margin l(a_E, a) of that loss for a ≠ a_E (DQfD's 0.8); the loss
+        is 0 where the demonstrated action's value leads all others by at least this.
     """
 
     updates: int = 1600
@@ -153,6 +160,8 @@ class CuriosityConfig:
     decisions_per_update: int = 1
     chunk: int = 200
     q_learning_rate: float = 3e-4
+    imitation_weight: float = 0.0
+    imitation_margin: float = 0.8
 
     @property
     def run_decisions(self) -> int:
@@ -253,6 +262,8 @@ RANGES: dict[str, dict[str, tuple]] = {
         "decisions_per_update": (1, 10_000),
         "chunk": (1, None),
         "q_learning_rate": (0.0, 1.0),
+        "imitation_weight": (0.0, 1000.0),
+        "imitation_margin": (0.0, 100.0),
     },
     "learner": {
         "code_size": (1, 4096),

@@ -6,6 +6,10 @@ An update is the paper's epoch: `decisions_per_update` decisions in every world,
 replay, then one training step. After every `reset_every` updates the worlds go back to the
 start pose, so each world's stretch between resets is one run, and its rooms entered are counted
 as the paper counted them.
+
+With `[curiosity] imitation_weight` λ > 0 (curio's, off by default) each update's Q-loss also
+holds λ × DQfD's large-margin loss on a minibatch of the pre-training demonstrations, so that
+Q-learning on the intrinsic reward does not overwrite the imitation it starts from.
 """
 
 from __future__ import annotations
@@ -24,7 +28,9 @@ from curio.models.learner import Learner, LearnerState
 
 
 @functools.partial(jax.jit, static_argnames=("setup", "learner"))
-def curious_update(key: jax.Array, carry, t: jax.Array, fresh, *, setup: Setup, learner):
+def curious_update(
+    key: jax.Array, carry, t: jax.Array, fresh, demos=None, *, setup: Setup, learner
+):
     """One update of the curious phase, a pure function of `key`, `carry` and `t`.
 
     `decisions_per_update` decisions, each ε-greedy actions in every world, `action_repeat`
@@ -38,6 +44,11 @@ def curious_update(key: jax.Array, carry, t: jax.Array, fresh, *, setup: Setup, 
       carry: (learner state, replay, world states [W], speeds [W, 2]).
       t: the update's index, int32 [].
       fresh: the world states at the start pose [W].
+      demos: the demonstrations' replay (`replay.ReplayState`), or None. With
+        `curiosity.imitation_weight` λ > 0 a minibatch of `pretrain.batch` of them is drawn
+        each update (from a key folded out of the replay's sample key, so the other draws are
+        unchanged) and its large-margin loss joins the Q-loss; with λ = 0 or None they are
+        not read and the update is today's.
       setup: the worlds and the config (static).
       learner: the curious learner (static; compiled once per learner).
 
@@ -77,7 +88,18 @@ def curious_update(key: jax.Array, carry, t: jax.Array, fresh, *, setup: Setup, 
         carry, online = jax.lax.scan(decide, carry, keys)
         online = jnp.mean(online)
     lstate, memory, states, speeds = carry
-    lstate, info = learner.train_step(lstate, replay.sample(k_sample, memory, bs), k_train)
+    sampled = replay.sample(k_sample, memory, bs)
+    if demos is not None and cc.imitation_weight > 0:
+        lstate, info = learner.train_step(
+            lstate,
+            sampled,
+            k_train,
+            replay.sample(jax.random.fold_in(k_sample, 1), demos, bs),
+            demo_weight=cc.imitation_weight,
+            demo_margin=cc.imitation_margin,
+        )
+    else:
+        lstate, info = learner.train_step(lstate, sampled, k_train)
     entered = jnp.sum(states.pipeline_state.rooms_entered, axis=-1)
     reset = (t + 1) % cc.reset_every == 0
     states = jax.tree.map(lambda f, s: jnp.where(reset, f, s), fresh, states)
@@ -88,7 +110,9 @@ def curious_update(key: jax.Array, carry, t: jax.Array, fresh, *, setup: Setup, 
     return (lstate, memory, states, speeds), (info, online, entered)
 
 
-def curious_chunk(key: jax.Array, carry, start: int, fresh, length: int, *, setup, learner):
+def curious_chunk(
+    key: jax.Array, carry, start: int, fresh, length: int, demos=None, *, setup, learner
+):
     """Updates `start` … `start + length − 1` (`curious_update`), a jitted call each.
 
     Returns:
@@ -96,7 +120,9 @@ def curious_chunk(key: jax.Array, carry, start: int, fresh, length: int, *, setu
     """
     outs = []
     for t in range(start, start + length):
-        carry, out = curious_update(key, carry, jnp.int32(t), fresh, setup=setup, learner=learner)
+        carry, out = curious_update(
+            key, carry, jnp.int32(t), fresh, demos, setup=setup, learner=learner
+        )
         outs.append(out)
     return carry, jax.tree.map(lambda *xs: jnp.stack(xs), *outs)
 
@@ -120,6 +146,7 @@ def curious(
     start: LearnerState,
     fresh_worlds,
     *,
+    demos=None,
     name: str = "",
     progress: bool = False,
 ):
@@ -127,7 +154,9 @@ def curious(
 
     The running std (drawn afresh from `key_init`), the update count, the lagging models and
     the episodic memory start afresh; the parameters and optimiser states are `start`'s. The
-    updates run in chunks of `curiosity.chunk`, a progress line after each.
+    updates run in chunks of `curiosity.chunk`, a progress line after each. `demos`, the
+    demonstrations' replay, feeds the large-margin loss when `curiosity.imitation_weight` > 0
+    (`curious_update`); the curves then hold its `margin_loss` too.
     """
     cc = setup.config.curiosity
     t0 = time.perf_counter()
@@ -146,7 +175,7 @@ def curious(
     while t < cc.updates:
         length = min(cc.chunk, cc.updates - t)
         carry, series = curious_chunk(
-            key_run, carry, t, fresh_worlds, length, setup=setup, learner=learner
+            key_run, carry, t, fresh_worlds, length, demos, setup=setup, learner=learner
         )
         parts.append(jax.device_get(series))
         t += length
@@ -166,4 +195,6 @@ def curious(
         "dream_reward": info.dream_reward,
         "rooms_entered": per_world.mean(axis=-1),  # mean over the worlds
     }
+    if demos is not None and cc.imitation_weight > 0:
+        curves["margin_loss"] = info.margin_loss
     return carry[0], curves, runs_rooms(per_world, cc.reset_every)

@@ -108,6 +108,8 @@ def build_metrics(
         final[f"{policy}_prediction_error"] = last(c["fm_loss"])
         final[f"{policy}_ae_loss"] = last(c["ae_loss"])
         final[f"{policy}_reward"] = last(c["reward"])
+        if "margin_loss" in c:
+            final[f"{policy}_margin_loss"] = last(c["margin_loss"])
         if config.dream_learner().dream_horizon and policy == "dream":
             final["dream_imagined_reward"] = last(c["dream_reward"])
     out["final"] = final

@@ -215,8 +215,18 @@ def run(
             continue
         t0 = time.perf_counter()
         k_run = jax.random.fold_in(k_cur, index)
+        # the demonstrations feed the large-margin loss (`curiosity.imitation_weight`) of the
+        # learners that start from the imitation; `curiosity` has seen none
         trained[name], curves[name], learning_rooms[name] = curious(
-            k_init, k_run, setup, lrn, start, fresh_worlds, name=name, progress=progress
+            k_init,
+            k_run,
+            setup,
+            lrn,
+            start,
+            fresh_worlds,
+            demos=None if name == "curiosity" else memory,
+            name=name,
+            progress=progress,
         )
         timings[name] = time.perf_counter() - t0
 
