@@ -18,6 +18,13 @@ rooms` collected them (the same held-out split; `demo.files` recordings join the
 part); the printed agreement of the step-0 network on the held-out part says whether they are
 the ones it was trained on (`final.imitation_agreement_test` in the run's metrics.json).
 
+`--no-dagger` starts instead from the imitation before the DAgger rounds: the run's
+`imitation_updates` are done again here from the run's keys on those demonstrations (the
+autoencoder and forward model are the step-0 checkpoint's: imitation does not change them, so
+they are what the run had then). `--evaluate-start` also drives the starting Q-network in the
+evaluation with learning off, under `imitation`'s key (as `curio rooms` evaluates `imitation`)
+and under the curious policy's key (the runs its evaluation after the curious phase gets).
+
 Note: a checkpoint holds the networks, not the optimiser's state, so Adam starts afresh here,
 where `curio rooms` carries the imitation's Adam state into Q-learning.
 """
@@ -61,6 +68,12 @@ def main() -> None:
     parser.add_argument(
         "--imitation-margin", type=float, default=None, help="its margin (the config's: 0.8)"
     )
+    parser.add_argument(
+        "--no-dagger", action="store_true", help="start from the imitation before DAgger"
+    )
+    parser.add_argument(
+        "--evaluate-start", action="store_true", help="evaluate the starting Q-network too"
+    )
     parser.add_argument("--json", default=None, help="append the results to this JSON file")
     args = parser.parse_args()
     run = pathlib.Path(args.run)
@@ -78,7 +91,7 @@ def main() -> None:
         )
     ph = rooms.make_setup(config)
     key = jax.random.PRNGKey(config.seed)
-    k_demo, k_init, _, _, k_cur, k_eval = jax.random.split(key, 6)
+    k_demo, k_init, _, k_imit, k_cur, k_eval = jax.random.split(key, 6)
     t0 = time.perf_counter()
     demo, _ = rooms.collect_demonstrations(k_demo, ph, config.world.decisions(config.demo.seconds))
     test, train = rooms.split_demo(ph, demo)
@@ -96,16 +109,41 @@ def main() -> None:
     with Checkpointer(run / "checkpoints", max_to_keep=None) as ckpt:
         saved = ckpt.restore(0, {"model": fresh.model, "q": fresh.q})
     pretrained = fresh._replace(model=saved["model"], q=saved["q"], target_q=saved["q"])
+    if args.no_dagger:  # as `rooms.imitate` starts: fresh Q-network and Adam, the run's key
+        t0 = time.perf_counter()
+        pretrained, _ = rooms.imitation_updates(
+            k_imit,
+            fresh._replace(model=saved["model"]),
+            demos,
+            learner=ph.learner,
+            steps=config.pretrain.imitation_updates,
+            batch=config.pretrain.batch,
+        )
+        pretrained = pretrained._replace(q_opt=fresh.q_opt)  # Adam restarts, as from step 0
+        print(
+            f"imitation without DAgger: {config.pretrain.imitation_updates} updates; "
+            f"{time.perf_counter() - t0:.0f} s"
+        )
 
     def agreement(q_params):
         return rooms.agreement(ph.learner, q_params, test) if test is not None else float("nan")
 
     before = agreement(pretrained.q)
-    print(f"step-0 Q-network: agreement with the demonstrator on held-out states {before:.4f}")
-    fresh_worlds = jax.vmap(ph.env_fixed.reset)(jax.random.split(k_cur, config.curiosity.worlds))
+    print(f"starting Q-network: agreement with the demonstrator on held-out states {before:.4f}")
     index = ["curiosity", "imitation_curiosity", "dream"].index(args.policy)
-    k_run = jax.random.fold_in(k_cur, index)
     k_policy = jax.random.fold_in(k_eval, rooms.POLICIES.index(args.policy))
+    start_rooms = {}
+    if args.evaluate_start:  # under imitation's key, and under the curious policy's
+        k_imitation = jax.random.fold_in(k_eval, rooms.POLICIES.index("imitation"))
+        for name, k in (("imitation", k_imitation), (args.policy, k_policy)):
+            entered, _ = rooms.evaluate(k, pretrained.q, setup=ph, kind="q")
+            start_rooms[name] = np.sum(np.asarray(entered), -1).astype(int).tolist()
+            print(
+                f"starting Q-network, evaluation under {name}'s key: "
+                f"{np.mean(start_rooms[name]):.2f} {start_rooms[name]}"
+            )
+    fresh_worlds = jax.vmap(ph.env_fixed.reset)(jax.random.split(k_cur, config.curiosity.worlds))
+    k_run = jax.random.fold_in(k_cur, index)
     base = config.dream_learner() if args.policy == "dream" else config.learner
     weights = args.imitation_weight or [config.curiosity.imitation_weight]
     for w in weights:
@@ -146,6 +184,8 @@ def main() -> None:
                 "imitation_weight": weight,
                 "imitation_margin": cfg.curiosity.imitation_margin,
                 "updates": config.curiosity.updates,
+                "start": "imitation" if args.no_dagger else "step 0",
+                "start_evaluation": start_rooms,
                 "while_learning": learning.astype(int).tolist(),
                 "evaluation": evaluation.tolist(),
                 "raw_reward_last_100": float(np.mean(curves["reward"][-100:])),

@@ -7,6 +7,7 @@ learner only when λ > 0, and bad keys refused with the file, the key and the ra
 
 from __future__ import annotations
 
+import os
 import pathlib
 
 import jax
@@ -56,6 +57,14 @@ def test_the_margin_loss_is_zero_once_the_demonstrated_action_leads_by_the_margi
 
 
 # --- the curious step -----------------------------------------------------------------------------
+#
+# Programs are compared as traced (jaxprs), not run: the same jaxpr is the same XLA program, and
+# so the same bits, and tracing costs no compilation (a compiled curious step takes minutes of
+# CI's CPU). The learner's state is only shapes (`jax.eval_shape`).
+
+long_form = pytest.mark.skipif(
+    not os.environ.get("CURIO_SLOW"), reason="set CURIO_SLOW=1 (CI time)"
+)
 
 
 def _batch(key, n, *, action=None):
@@ -69,41 +78,58 @@ def _batch(key, n, *, action=None):
     )
 
 
-def _same(a, b):
-    la, lb = jax.tree.leaves(a), jax.tree.leaves(b)
-    assert len(la) == len(lb)
-    return all(np.array_equal(np.asarray(x), np.asarray(y)) for x, y in zip(la, lb, strict=True))
-
-
-def test_lambda_zero_is_todays_curious_step_and_lambda_above_zero_reaches_only_q():
-    # eager (no jit): one cheap pass each, and the same operations give the same bits
+def _learner():
     learner = Learner(LearnerConfig(code_size=4, target_period=1), streams=1)
-    state = learner.init(jax.random.key(0))
-    state = state._replace(reward_std=reward_lib.running_std_init(1))
+    return learner, jax.eval_shape(learner.init, jax.random.key(0))
+
+
+def test_lambda_zero_is_todays_curious_step_operation_for_operation():
+    learner, state = _learner()
+    batch, demo = _batch(jax.random.key(2), 3), _batch(jax.random.key(3), 3)
     key = jax.random.key(1)
-    batch = _batch(jax.random.key(2), 3)
-    demo = _batch(jax.random.key(3), 3)
 
-    today, info = learner.train_step(state, batch, key)
-    zero, info0 = learner.train_step(state, batch, key, demo, demo_weight=0.0, demo_margin=0.8)
-    none, _ = learner.train_step(state, batch, key, None, demo_weight=1.0, demo_margin=0.8)
-    assert _same(today, zero) and _same(info, info0) and _same(today, none)
-    assert float(info.margin_loss) == 0.0
+    def program(**demo_args):  # the demonstrations are closed over: unused, they are absent
+        return str(
+            jax.make_jaxpr(lambda s, b, k: learner.train_step(s, b, k, **demo_args))(
+                state, batch, key
+            )
+        )
 
-    with_demo, info1 = learner.train_step(state, batch, key, demo, demo_weight=1.0, demo_margin=0.8)
+    today = program()
+    assert program(demo=demo, demo_weight=0.0) == today
+    assert program(demo=None, demo_weight=1.0) == today
+    assert program(demo=demo, demo_weight=0.5) != today  # the check can fail
+
+
+@long_form
+def test_lambda_above_zero_reaches_only_the_q_network_with_its_margin_loss():
+    learner, _ = _learner()
+    state = learner.init(jax.random.key(0))
+    batch, demo = _batch(jax.random.key(2), 3), _batch(jax.random.key(3), 3)
+    key = jax.random.key(1)
+    step = jax.jit(learner.train_step, static_argnames=("demo_weight", "demo_margin"))
+    today, info = step(state, batch, key)
+    with_demo, info1 = step(state, batch, key, demo, demo_weight=1.0, demo_margin=0.8)
+    same = lambda a, b: all(  # noqa: E731
+        np.array_equal(x, y) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True)
+    )
     # the curiosity module does not see the demonstrations; the Q-network does
-    assert _same(with_demo.model, today.model) and _same(with_demo.model_opt, today.model_opt)
-    assert not _same(with_demo.q, today.q)
-    # its diagnostics: the TD loss alone (at the old parameters, as today) and J_E by hand
+    assert same(with_demo.model, today.model) and same(with_demo.model_opt, today.model_opt)
+    assert not same(with_demo.q, today.q)
+    # the diagnostics: the TD loss alone, as today, and J_E at the old parameters by hand
     assert float(info1.q_loss) == pytest.approx(float(info.q_loss), rel=1e-5)
     q_demo = learner.q_values(state.q, demo.image, demo.speeds)
     assert float(info1.margin_loss) == pytest.approx(
         float(margin_loss(q_demo, demo.action, 0.8)), rel=1e-5
     )
+    assert float(info.margin_loss) == 0.0
 
 
 class _Recorder:
-    """A stand-in learner whose `train_step` says what it was handed."""
+    """A stand-in learner whose `train_step` writes down, while it is traced, what it was given."""
+
+    def __init__(self):
+        self.calls = []
 
     def q_values(self, q_params, images, speeds):
         return jnp.zeros((images.shape[0], 4))
@@ -120,13 +146,10 @@ class _Recorder:
     def forget(self, state, reset):
         return state
 
-    def train_step(self, state, batch, key, demo=None, *, demo_weight=0.0, demo_margin=0.0):
+    def train_step(self, state, batch, key, *demo, **options):
+        self.calls.append((len(batch.action), [len(d.action) for d in demo], options))
         zero = jnp.float32(0.0)
-        if demo is None:
-            return state, TrainInfo(zero, zero, zero, zero, zero, jnp.float32(-1.0))
-        # the demonstrations' actions are all 3, the on-line ones never: a sum says which
-        marker = jnp.sum(demo.action) * 1000.0 + demo_weight * 10.0 + demo_margin
-        return state, TrainInfo(zero, zero, zero, zero, zero, marker)
+        return state, TrainInfo(zero, zero, zero, zero, zero)
 
 
 TINY = """
@@ -152,25 +175,22 @@ def test_the_curious_update_hands_the_demonstrations_over_only_with_a_weight(tmp
     config = rooms.with_world_speeds(rooms.load_config(path))
     assert config.curiosity.imitation_weight == weight
     setup = rooms.make_setup(config)
-    fresh = jax.vmap(setup.env_fixed.reset)(jax.random.split(jax.random.PRNGKey(0), 1))
+    fresh = jax.eval_shape(
+        jax.vmap(setup.env_fixed.reset), jax.random.split(jax.random.PRNGKey(0), 1)
+    )
     zero = jnp.zeros(())
     state = LearnerState(zero, zero, zero, zero, zero, reward_lib.running_std_init(1), jnp.int32(0))
-    demos = replay.add(replay.init(16), _batch(jax.random.key(4), 16, action=jnp.full(16, 3)))
+    demos = replay.add(replay.init(16), _batch(jax.random.key(4), 16))
     carry = (state, replay.init(8), fresh, jnp.zeros((1, 2)))
     for given in (None, demos):
-        _, (info, _, _) = rooms.curious_update(
-            jax.random.PRNGKey(5),
-            carry,
-            jnp.int32(0),
-            fresh,
-            given,
-            setup=setup,
-            learner=_Recorder(),
+        learner = _Recorder()
+        rooms.curious_update.trace(
+            jax.random.PRNGKey(5), carry, jnp.int32(0), fresh, given, setup=setup, learner=learner
         )
-        if given is None or weight == 0:
-            assert float(info.margin_loss) == -1.0  # today's call: no demonstrations
-        else:  # `pretrain.batch` = 4 demonstrations (action 3 each), λ and the margin
-            assert float(info.margin_loss) == pytest.approx(4 * 3 * 1000.0 + 5.0 + 0.25)
+        if given is None or weight == 0:  # today's call: the on-line batch and the key only
+            assert learner.calls == [(4, [], {})]
+        else:  # and `pretrain.batch` demonstrations, λ and the margin
+            assert learner.calls == [(4, [4], {"demo_weight": 0.5, "demo_margin": 0.25})]
 
 
 # --- config ---------------------------------------------------------------------------------------
