@@ -23,7 +23,9 @@ the ones it was trained on (`final.imitation_agreement_test` in the run's metric
 autoencoder and forward model are the step-0 checkpoint's: imitation does not change them, so
 they are what the run had then). `--evaluate-start` also drives the starting Q-network in the
 evaluation with learning off, under `imitation`'s key (as `curio rooms` evaluates `imitation`)
-and under the curious policy's key (the runs its evaluation after the curious phase gets).
+and under the curious policy's key (the runs its evaluation after the curious phase gets), and
+with the curious phase's ε (what its runs while learning would enter if learning changed
+nothing).
 
 Note: a checkpoint holds the networks, not the optimiser's state, so Adam starts afresh here,
 where `curio rooms` carries the imitation's Adam state into Q-learning.
@@ -142,6 +144,20 @@ def main() -> None:
                 f"starting Q-network, evaluation under {name}'s key: "
                 f"{np.mean(start_rooms[name]):.2f} {start_rooms[name]}"
             )
+        # and with the curious phase's ε, learning off: what its runs while learning would
+        # enter if learning changed nothing
+        eps = config.curiosity.epsilon
+        at_eps = rooms.make_setup(
+            dataclasses.replace(
+                config, evaluation=dataclasses.replace(config.evaluation, epsilon=eps)
+            )
+        )
+        entered, _ = rooms.evaluate(k_policy, pretrained.q, setup=at_eps, kind="q")
+        start_rooms[f"epsilon_{eps:g}"] = np.sum(np.asarray(entered), -1).astype(int).tolist()
+        print(
+            f"starting Q-network, evaluation with ε = {eps:g}: "
+            f"{np.mean(start_rooms[f'epsilon_{eps:g}']):.2f} {start_rooms[f'epsilon_{eps:g}']}"
+        )
     fresh_worlds = jax.vmap(ph.env_fixed.reset)(jax.random.split(k_cur, config.curiosity.worlds))
     k_run = jax.random.fold_in(k_cur, index)
     base = config.dream_learner() if args.policy == "dream" else config.learner
