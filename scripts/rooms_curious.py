@@ -61,6 +61,9 @@ def main() -> None:
     parser.add_argument("--updates", type=int, default=None, help="curious updates")
     parser.add_argument("--q-learning-rate", type=float, default=None, help="Adam's Q step")
     parser.add_argument(
+        "--eta", type=float, default=None, help="η of the reward (0: no reward, a control)"
+    )
+    parser.add_argument(
         "--imitation-weight",
         type=float,
         nargs="+",
@@ -175,6 +178,9 @@ def main() -> None:
             changes = {"reward": reward}
             if args.q_learning_rate is not None:
                 changes["q_learning_rate"] = args.q_learning_rate
+            if args.eta is not None:
+                check_value("--eta", args.eta, 0.0, rooms.RANGES["learner"]["eta"])
+                changes["eta"] = args.eta
             lrn = Learner(dataclasses.replace(base, **changes), streams=config.curiosity.worlds)
             start = fresh if args.policy == "curiosity" else pretrained
             trained, curves, learning = rooms.curious(
@@ -197,6 +203,7 @@ def main() -> None:
                 "policy": args.policy,
                 "reward": reward,
                 "q_learning_rate": lrn.config.q_learning_rate,
+                "eta": lrn.config.eta,
                 "imitation_weight": weight,
                 "imitation_margin": cfg.curiosity.imitation_margin,
                 "updates": config.curiosity.updates,
