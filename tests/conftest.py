@@ -22,8 +22,16 @@ import jax
 jax.config.update("jax_numpy_rank_promotion", "raise")
 
 if os.environ.get("CURIO_TEST_JAX_CACHE", "1") != "0":
-    _cache_dir = tempfile.mkdtemp(prefix="curio-test-jax-cache-")
-    atexit.register(shutil.rmtree, _cache_dir, ignore_errors=True)
+    # one directory for the whole session: pytest-xdist's worker processes inherit it from the
+    # controlling process, which made it first and removes it at exit, so a program one worker
+    # compiled is loaded by the other (and by the processes either starts). Two processes may
+    # write the same entry at once; a half-written entry fails to decompress, and JAX then warns
+    # and compiles the program itself
+    _cache_dir = os.environ.get("CURIO_TEST_JAX_CACHE_DIR", "")
+    if not _cache_dir:
+        _cache_dir = tempfile.mkdtemp(prefix="curio-test-jax-cache-")
+        os.environ["CURIO_TEST_JAX_CACHE_DIR"] = _cache_dir
+        atexit.register(shutil.rmtree, _cache_dir, ignore_errors=True)
     _settings = {
         "jax_compilation_cache_dir": _cache_dir,
         "jax_persistent_cache_min_compile_time_secs": 0.0,  # every program, however quick
