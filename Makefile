@@ -10,6 +10,8 @@ $(STAMP): pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "make: $(PYTHON) not found; run 'make PYTHON=/path/to/python3.11 ...'"; exit 2; }
 	@echo "make: creating the virtual environment $(VENV) with $(PYTHON)"
 	$(PYTHON) -m venv $(VENV)
+	@echo "make: upgrading pip inside $(VENV)"
+	$(BIN)/python -m pip install --quiet --upgrade pip
 	@echo "make: installing curio-robot (editable) and its dependencies into $(VENV): jax, flax, brax,"
 	@echo "      OpenCV, numba and the rest, several hundred MB on a first install (minutes)"
 	$(BIN)/python -m pip install --progress-bar on -e '.[dev,robot,replay]'
