@@ -10,11 +10,17 @@ $(STAMP): pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "make: $(PYTHON) not found; run 'make PYTHON=/path/to/python3.11 ...'"; exit 2; }
 	@echo "make: creating the virtual environment $(VENV) with $(PYTHON)"
 	$(PYTHON) -m venv $(VENV)
-	@echo "make: upgrading pip inside $(VENV)"
-	$(BIN)/python -m pip install --quiet --upgrade pip
 	@echo "make: installing curio-robot (editable) and its dependencies into $(VENV): jax, flax, brax,"
-	@echo "      OpenCV, numba and the rest, several hundred MB on a first install (minutes)"
-	$(BIN)/python -m pip install --progress-bar on -e '.[dev,robot,replay]'
+	@echo "      OpenCV, numba and the rest, several hundred MB on a first install"
+	@# uv installs the same pinned set as pip in about a tenth of the time (12 s against 85 s in a
+	@# fresh clone, BENCHMARKS.md); where uv cannot be had or cannot reach the index, pip does it
+	@if [ -z "$(CURIO_PIP)" ] && $(BIN)/python -m pip install --quiet uv && $(BIN)/uv pip install --python $(BIN)/python -e '.[dev,robot,replay]'; then \
+	  echo "make: installed with uv (make CURIO_PIP=1 ... installs with pip instead)"; \
+	else \
+	  [ -n "$(CURIO_PIP)" ] || echo "make: uv did not install; installing with pip instead (minutes)"; \
+	  $(BIN)/python -m pip install --quiet --upgrade pip && \
+	  $(BIN)/python -m pip install --progress-bar on -e '.[dev,robot,replay]'; \
+	fi
 	@echo "make: installed; $(BIN)/curio is the command (or: source $(BIN)/activate)"
 	@touch $(STAMP)
 
