@@ -13,6 +13,9 @@ and a control run each) and is summarised by how many seeds each of the paper's 
             of phase 1's first minute ("1 min"), its averages starting from zero then
   range     `[agent] current_scale`: the current (mA) the rotation GVF's trace tiling spans
             (16 tiles of 1/16 of it); the paper's "observed battery current" leaves it open
+  at a wall `[agent] curious_turns_away`: the curious forward policy pushes at a wall it bumps
+            for the rest of its k-block ("push", paper-literal) or turns away as the non-reactive
+            behaviour does ("turn away")
 
 Usage:
   python scripts/surprise_ablation.py --seeds 10 --markdown docs/surprise_ablation.md
@@ -38,7 +41,16 @@ from curio.experiments import surprise  # noqa: E402
 from curio.experiments import surprise_metrics as sm  # noqa: E402
 
 # cell -> the readings it changes from the shipped config (the keys of `READINGS`)
-READINGS = ("on_policy", "unsigned", "draw", "others", "noise", "surprise_from", "current_scale")
+READINGS = (
+    "on_policy",
+    "unsigned",
+    "draw",
+    "others",
+    "noise",
+    "surprise_from",
+    "current_scale",
+    "turn_away",
+)
 CELLS = {
     "main-before": dict(
         on_policy=True, unsigned=True, draw=False, others=False, noise=False, surprise_from=0.0
@@ -88,6 +100,26 @@ CELLS = {
         surprise_from=1.0,
         current_scale=750.0,
     ),
+    # the curious forward policy turns away from a wall it bumps (`curious_turns_away`), as the
+    # non-reactive behaviour does, instead of pushing at it for the rest of its k-block
+    "noise+signed+others+from1+turn": dict(
+        on_policy=True,
+        unsigned=False,
+        draw=True,
+        others=True,
+        noise=True,
+        surprise_from=1.0,
+        turn_away=True,
+    ),
+    "literal+from1+turn": dict(
+        on_policy=False,
+        unsigned=False,
+        draw=True,
+        others=False,
+        noise=True,
+        surprise_from=1.0,
+        turn_away=True,
+    ),
 }
 
 
@@ -99,6 +131,7 @@ def describe(cell) -> dict[str, str]:
         "noise": "on" if cell["noise"] else "off",
         "Z from": f"{cell['surprise_from']:g} min" if cell["surprise_from"] else "0",
         "range": f"{cell.get('current_scale', 1500.0):g} mA",
+        "at a wall": "turn away" if cell.get("turn_away") else "push",
     }
 
 
@@ -110,6 +143,7 @@ def configure(base: surprise.SurpriseConfig, cell) -> surprise.SurpriseConfig:
         draw_cumulant=cell["draw"],
         pick_others=cell["others"],
         current_scale=cell.get("current_scale", 1500.0),
+        curious_turns_away=cell.get("turn_away", False),
     )
     world = dataclasses.replace(base.world, sensor_noise=cell["noise"])
     run = dataclasses.replace(base.run, surprise_from_minutes=cell["surprise_from"])
@@ -118,7 +152,7 @@ def configure(base: surprise.SurpriseConfig, cell) -> surprise.SurpriseConfig:
 
 def table(results: dict[str, dict], seeds: int) -> str:
     claims = list(sm.CLAIMS)
-    head = ["cell", "Z steps", "sign", "pick", "noise", "Z from", "range", *claims]
+    head = ["cell", "Z steps", "sign", "pick", "noise", "Z from", "range", "at a wall", *claims]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for name, result in results.items():
         d = describe(CELLS[name])

@@ -57,6 +57,12 @@ class AgentConfig:
       p_rotate, mean_rotate_steps, turn_steps: the non-reactive behaviour's choices.
       epsilon: ε of the curious behaviour's ε-soft option, and of the non-reactive one's when
         it is not timed (the timed one has none); 0 is the paper's.
+      curious_turns_away: while the curious behaviour follows the forward policy, a bump hands
+        the wheels to the non-reactive behaviour's turn-away (away from the wall, turn_steps + 1
+        steps, μ as that behaviour gives it, so ρ of the forward GVF is 0 there) before forward
+        driving resumes in the same k-block. The paper does not say what its curious robot did
+        at a wall; it says it "will drive forward, only occasionally executing rotations in free
+        space". False (the paper-literal reading) pushes at the wall for the rest of the block.
     """
 
     alpha: float = 0.05
@@ -86,6 +92,7 @@ class AgentConfig:
     mean_rotate_steps: float = 60.0
     turn_steps: int = 40
     epsilon: float = 0.0
+    curious_turns_away: bool = False
 
 
 # allowed ranges of every number of `AgentConfig`: (low, high, closed high); None for no bound.
@@ -422,6 +429,20 @@ class SurpriseAgent:
                 epsilon=c.epsilon,
             )
         mode = state.curious_mode
+        if c.curious_turns_away:
+            # the forward policy's bump reflex: the non-reactive behaviour's turn-away takes
+            # the wheels on a bump and while it lasts; outside it that behaviour is reset, so
+            # a turn cut short by a switch to the rotation policy is not resumed later
+            turning = (state.nonreactive.mode == behavior.MODE_TURN_AWAY) & (
+                state.nonreactive.steps_left > 0
+            )
+            reflex = mode & (cout.policy == FORWARD) & (jnp.any(bump) | turning)
+            cout = jax.tree.map(lambda a, b: jnp.where(reflex, a, b), nout, cout)
+            cout = cout._replace(policy=jnp.where(reflex, FORWARD, cout.policy))
+            rest = behavior.nonreactive_init()
+            curious_ns = jax.tree.map(lambda a, b: jnp.where(reflex, a, b), ns, rest)
+        else:
+            curious_ns = state.nonreactive
         out = jax.tree.map(lambda a, b: jnp.where(mode, a, b), cout, nout)
         new = AgentState(
             horde=hs,
@@ -433,7 +454,7 @@ class SurpriseAgent:
             mu=out.mu,
             curious=jax.tree.map(lambda new, old: jnp.where(mode, new, old), cs, state.curious),
             nonreactive=jax.tree.map(
-                lambda new, old: jnp.where(mode, old, new), ns, state.nonreactive
+                lambda new, held: jnp.where(mode, held, new), ns, curious_ns
             ),
             curious_mode=mode,
         )

@@ -4,13 +4,14 @@ through to the behaviour."""
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from curio import envs
-from curio.agents.surprise import ROTATION, AgentConfig, SurpriseAgent
+from curio.agents.surprise import FORWARD, ROTATION, AgentConfig, SurpriseAgent
 from curio.core import behavior
 from curio.envs import camera as cam
 
@@ -72,9 +73,8 @@ def test_the_prediction_is_the_horde_prediction_of_this_observation():
     # the rotation GVF predicts the discounted current (negative mA): from 0 towards
     # current / (1 − γ) ≈ −1,650 mA while it rotates; the draw's prediction is its mirror
     p = np.asarray(PLAIN.prediction[:60, ROTATION])
-    assert (
-        p[0] == 0 and p[1] < 0 and p[59] < -500
-    )  # step 0 follows no rotation and np.all(np.asarray(DRAW.prediction[:60, ROTATION]) > 0)
+    assert p[0] == 0 and p[1] < 0 and p[59] < -500  # step 0 follows no rotation
+    assert DRAW.prediction[59, ROTATION] > 500  # its mirror (step by step: the first test)
 
 
 def test_both_agents_follow_the_agents_protocol():
@@ -83,3 +83,46 @@ def test_both_agents_follow_the_agents_protocol():
     assert isinstance(SurpriseAgent(AgentConfig()), base.Agent)
     assert isinstance(keyboard.Keyboard(), base.Agent)
     assert not isinstance(SurpriseAgent(AgentConfig()), base.LearningAgent)  # it learns in act
+
+
+WALL_CONFIG = dataclasses.replace(BASE, k=1000, turn_steps=3, curious_turns_away=True)
+NO, LEFT, RIGHT = [False, False], [True, False], [False, True]
+
+
+@functools.cache
+def _walled_run(turns_away: bool):
+    agent = SurpriseAgent(dataclasses.replace(WALL_CONFIG, curious_turns_away=turns_away))
+
+    def run(policy, bumps):
+        obs = ENV.reset(jax.random.key(0)).obs
+        a = agent.init(jax.random.key(1), obs, curious=True)
+        a = a._replace(curious=behavior.curious_init(0)._replace(policy=policy))
+
+        def body(a, step):
+            t, bump = step
+            a, _, info = agent.act(a, {**obs, "bump": bump}, jax.random.key(t))
+            return a, (info.action, info.mu, info.policy)
+
+        return jax.lax.scan(body, a, (jnp.arange(len(bumps)), bumps))[1]
+
+    return jax.jit(run)
+
+
+def _walled(turns_away: bool, policy: int, bumps):
+    """The curious agent's actions, μ and followed policy over 8 steps of bumps ([left, right]
+    a step, padded with no bump), k longer than that so no decision falls inside."""
+    bumps = jnp.asarray(bumps + [NO] * (8 - len(bumps)))
+    action, mu, followed = _walled_run(turns_away)(jnp.int32(policy), bumps)
+    return np.asarray(action), np.asarray(mu), np.asarray(followed)
+
+
+def test_the_curious_forward_policy_turns_away_from_a_wall_it_bumps():
+    cw, ccw, fwd = behavior.ROTATE_CW, behavior.ROTATE_CCW, behavior.FORWARD
+    action, mu, followed = _walled(True, FORWARD, [NO, LEFT, NO, NO, NO, NO, RIGHT, NO])
+    # a left bump: away (clockwise) for turn_steps + 1 steps with μ = 1, then forward again
+    assert action.tolist() == [fwd, cw, cw, cw, cw, fwd, ccw, ccw]
+    assert np.all(mu == 1.0) and np.all(followed == FORWARD)
+    # the rotation policy is not interrupted by a bump (the paper-literal reading, pushing on,
+    # is the default every other test of the curious behaviour runs)
+    action, _, followed = _walled(True, ROTATION, [LEFT, NO])
+    assert np.all(action == ccw) and np.all(followed == ROTATION)
