@@ -453,9 +453,7 @@ class SurpriseAgent:
             action=out.action,
             mu=out.mu,
             curious=jax.tree.map(lambda new, old: jnp.where(mode, new, old), cs, state.curious),
-            nonreactive=jax.tree.map(
-                lambda new, held: jnp.where(mode, held, new), ns, curious_ns
-            ),
+            nonreactive=jax.tree.map(lambda new, held: jnp.where(mode, held, new), ns, curious_ns),
             curious_mode=mode,
         )
         info = AgentInfo(
