@@ -259,12 +259,30 @@ def test_the_camera_renders_the_pen_only_while_listened_to(robot, port):
 def test_records_reach_the_parent_and_the_record_dir(robot, port):
     t = time.monotonic()
     port.write(oi.drive_direct(7, -7))
-    port.read(0.1)
-    assert any(r[0] >= t and r[1:] == (7, -7) for r in robot.drive_receipts())
-    lines = (pathlib.Path(robot.record_dir) / "drive_receipts.jsonl").read_text().splitlines()
-    assert {"right": 7, "left": -7}.items() <= json.loads(lines[-1]).items()
+    path = pathlib.Path(robot.record_dir) / "drive_receipts.jsonl"
+
+    def arrived():
+        lines = path.read_text().splitlines() if path.exists() else []
+        seen = any(r[0] >= t and r[1:] == (7, -7) for r in robot.drive_receipts())
+        return seen and lines and {"right": 7, "left": -7}.items() <= json.loads(lines[-1]).items()
+
+    # the fake is another process: wait for it (a loaded machine can delay it by seconds), and
+    # fail only if the command never arrives
+    deadline = time.monotonic() + 10.0
+    while not arrived() and time.monotonic() < deadline:
+        port.read(0.05)
+    assert arrived()
+    robot.inject("payload", kg=0.0)  # a fault of this test's own (the fixture is the module's)
+
+    def injected():
+        return any(e["kind"] == "payload" and e["t_start"] >= t for e in robot.events())
+
+    deadline = time.monotonic() + 10.0
+    while not injected() and time.monotonic() < deadline:
+        port.read(0.05)
+    assert injected()
     events = robot.events()
-    assert events and all({"kind", "t_start", "t_end"} <= set(e) for e in events)
+    assert all({"kind", "t_start", "t_end"} <= set(e) for e in events)
 
 
 def test_fault_specs_and_plans():
