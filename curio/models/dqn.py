@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-__all__ = ["DQNState", "epsilon_greedy", "make_step", "q_loss", "td_target"]
+__all__ = ["DQNState", "epsilon_greedy", "make_step", "q_loss", "refresh_target", "td_target"]
 
 
 def td_target(reward: jax.Array, q_next: jax.Array, gamma: float) -> jax.Array:
@@ -59,6 +59,17 @@ def epsilon_greedy(key: jax.Array, q: jax.Array, epsilon) -> jax.Array:
     return jnp.where(explore, random, jnp.argmax(q, axis=-1)).astype(jnp.int32)
 
 
+def refresh_target(step: jax.Array, params, target, period: int):
+    """The target network after update number `step` (counted from 1): a copy of `params`
+    every `period` updates, `target` unchanged in between (Mnih et al. 2015's C).
+
+    Both the DQN step of `make_step` and the curious phase's `Learner.train_step` refresh
+    their targets with this rule.
+    """
+    refresh = step % period == 0
+    return jax.tree.map(lambda p, t: jnp.where(refresh, p, t), params, target)
+
+
 class DQNState(NamedTuple):
     """A Q-learner's parameters, its target copy, its optimiser's state and its step count."""
 
@@ -94,8 +105,7 @@ def make_step(
         updates, opt_state = tx.update(grads, state.opt_state, state.params)
         params = optax.apply_updates(state.params, updates)
         count = state.step + 1
-        refresh = count % target_period == 0
-        target_params = jax.tree.map(lambda p, t: jnp.where(refresh, p, t), params, state.target)
+        target_params = refresh_target(count, params, state.target, target_period)
         return DQNState(params=params, target=target_params, opt_state=opt_state, step=count), loss
 
     return init, step

@@ -424,11 +424,10 @@ class Learner:
         model = optax.apply_updates(state.model, m_updates)
         q = optax.apply_updates(state.q, q_updates)
         count = state.step + 1
-        refresh = count % cfg.target_period == 0
-        target = jax.tree.map(lambda p, t: jnp.where(refresh, p, t), q, state.target_q)
+        target = dqn.refresh_target(count, q, state.target_q, cfg.target_period)
         lag = state.model_lag
-        if cfg.reward == "progress":
-            lag = jax.tree.map(lambda p, t: jnp.where(refresh, p, t), model, lag)
+        if cfg.reward == "progress":  # the lagged models refresh with the target
+            lag = dqn.refresh_target(count, model, lag, cfg.target_period)
         new = state._replace(
             model=model,
             q=q,

@@ -279,6 +279,12 @@ def test_td_target_loss_and_epsilon_greedy():
     assert abs(float(jnp.mean(explore == 2)) - 0.25) < 0.03
 
 
+def test_the_target_is_refreshed_every_period_updates():
+    params, target = {"w": jnp.ones(2)}, {"w": jnp.zeros(2)}
+    got = [float(dqn.refresh_target(jnp.int32(i), params, target, 3)["w"][0]) for i in range(1, 8)]
+    assert got == [0, 0, 1, 0, 0, 1, 0]
+
+
 def test_imitation_targets_and_agreement():
     q = jnp.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.2, 0.9, 0.0]])
     assert float(imitation_loss(q, jnp.array([0, 2]))) == pytest.approx(0.5 * (0.04 + 0.01) / 2)
