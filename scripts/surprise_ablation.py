@@ -171,27 +171,18 @@ def table(results: dict[str, dict], seeds: int) -> str:
         f"- `{c}`: {sm.CLAIMS[c][3]} ({sm.CLAIMS[c][0]} {sm.CLAIMS[c][1]} {sm.CLAIMS[c][2]:g})"
         for c in claims
     ]
-    numbers = ["", "| cell | " + " | ".join(_NUMBERS) + " |", "|" + "---|" * (len(_NUMBERS) + 1)]
+    numbers = [
+        "",
+        "| cell | " + " | ".join(sm.HEADLINE) + " |",
+        "|" + "---|" * (len(sm.HEADLINE) + 1),
+    ]
     for name, result in results.items():
         m = result["metrics"]
-        cells = [f"{m[k]['mean']:.3g} ± {m[k]['sd_over_seeds']:.2g}" for k in _NUMBERS]
+        cells = [f"{m[k]['mean']:.3g} ± {m[k]['sd_over_seeds']:.2g}" for k in sm.HEADLINE]
         numbers.append("| " + " | ".join([name, *cells]) + " |")
     numbers.append("")
     numbers.append("Mean ± sd over seeds (ddof 1).")
     return "\n".join(lines + key + numbers) + "\n"
-
-
-_NUMBERS = (
-    "rotation_z_peak_phase1",
-    "rotation_z_peak_after_payload",
-    "forward_z_peak_phase2",
-    "forward_z_peak_after_payload",
-    "forward_quiet_share_after_payload",
-    "ccw_stretch_before_payload",
-    "ccw_stretch_after_payload",
-    "steps_to_truth",
-    "steps_to_truth_nonreactive",
-)
 
 
 def rescore(run_dir: pathlib.Path) -> dict:

@@ -51,6 +51,7 @@ __all__ = [
     "CLAIMS",
     "GVF_FORWARD",
     "GVF_ROTATION",
+    "HEADLINE",
     "POLICY_FORWARD",
     "POLICY_NONREACTIVE",
     "POLICY_ROTATE",
@@ -629,6 +630,23 @@ def compute_metrics(ts: Mapping, schedule: Schedule) -> dict[str, dict]:
     return {"metrics": metrics, "claims": claims}
 
 
+# the few numbers that show the effect: what `curio surprise` prints and the ablation tabulates
+HEADLINE = (
+    "rotation_z_peak_phase1",
+    "rotation_z_peak_after_payload",
+    "forward_z_peak_phase2",
+    "forward_z_peak_after_payload",
+    "forward_quiet_share_after_payload",
+    "forward_steps_at_wall_after_payload",
+    "ccw_stretch_before_payload",
+    "ccw_stretch_after_payload",
+    "steps_to_relearn",
+    "steps_to_relearn_nonreactive",
+    "steps_to_truth",
+    "steps_to_truth_nonreactive",
+)
+
+
 def report(result: dict, out) -> list[str]:
     """The lines `curio surprise` prints: the claims, the few numbers that show the effect,
     and where the figures are."""
@@ -639,20 +657,7 @@ def report(result: dict, out) -> list[str]:
         return f"{v['mean']:.3g} ± {v['sd_over_seeds']:.2g}{unit}"
 
     lines.append("  (mean ± sd over seeds, ddof 1)")
-    for name in (
-        "rotation_z_peak_phase1",
-        "rotation_z_peak_after_payload",
-        "forward_z_peak_phase2",
-        "forward_z_peak_after_payload",
-        "forward_quiet_share_after_payload",
-        "forward_steps_at_wall_after_payload",
-        "ccw_stretch_before_payload",
-        "ccw_stretch_after_payload",
-        "steps_to_relearn",
-        "steps_to_relearn_nonreactive",
-        "steps_to_truth",
-        "steps_to_truth_nonreactive",
-    ):
+    for name in HEADLINE:
         lines.append(f"  {name:<36} {show(name)}")
     lines.append("  The paper's claims (reproduced: holds on ≥ 90 % of the seeds):")
     for name, c in result["claims"].items():
