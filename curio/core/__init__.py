@@ -1,6 +1,7 @@
 """curio.core: the pure learning math of GVFs, light enough for a Raspberry Pi.
 
-Imports only jax and numpy. The public contract (see docs/design.md):
+Imports only jax and numpy (`horde_compiled`, the replay's Numba loop, imports Numba when it
+is first used, where it is installed). The public contract (see docs/design.md):
 
     from curio.core import gtd, surprise, behavior
     state = gtd.init(num_features)
@@ -10,7 +11,18 @@ Imports only jax and numpy. The public contract (see docs/design.md):
     j = behavior.switch(key, current, z, tau=0.2)
 """
 
-from curio.core import behavior, engine, gtd, horde, horde_scan, progress, surprise, td, tiles
+from curio.core import (
+    behavior,
+    engine,
+    gtd,
+    horde,
+    horde_compiled,
+    horde_scan,
+    progress,
+    surprise,
+    td,
+    tiles,
+)
 from curio.core.behavior import BehaviorOutput, CuriousState, NonReactiveState
 from curio.core.engine import Engine
 from curio.core.gtd import GTDState
@@ -42,6 +54,7 @@ __all__ = [
     "engine",
     "gtd",
     "horde",
+    "horde_compiled",
     "horde_scan",
     "progress",
     "surprise",

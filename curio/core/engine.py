@@ -1,8 +1,9 @@
 """What every horde engine is, and the rules they all share.
 
 A horde engine advances many GVFs by one GTD(λ) step on one transition: `Horde` (the plain
-batched form), `FastHorde` (deferred updates for wide hordes) and `horde_scan.scan` (a known
-stream, for replay) each do their own arithmetic for speed, and each is tested against
+batched form), `FastHorde` (deferred updates for wide hordes), `horde_scan.scan` (a known
+stream, for replay) and `horde_compiled.run` (the same, a Numba loop) each do their own
+arithmetic for speed, and each is tested against
 `gtd.update` (the contract). What decides *which* steps count and *what* a learner reports is
 not arithmetic an engine may choose, so it is written once, here, and every engine calls it:
 
@@ -15,6 +16,10 @@ not arithmetic an engine may choose, so it is written once, here, and every engi
   statistics give;
 - `progress_rate`: RUPEE's bias-corrected averaging rate, advanced on learned steps only;
 - `report`: a diverged learner reports NaN for Z, RUPEE and the MSPBE.
+
+The Numba loop cannot call JAX, so it writes these rules out in its own scalar form; the
+engine-parametrised tests of `tests/core/test_horde_scan.py` hold it to them (a NaN μ, a
+diverged learner, an overflow).
 
 `Engine` is the protocol the engines' classes follow, so a caller (an agent, a replay, a
 benchmark) takes any of them.

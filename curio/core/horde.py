@@ -351,8 +351,9 @@ class Horde:
                 groups.append(_Group(name, n, m, members))
         self.groups: tuple[_Group, ...] = tuple(groups)
         order = np.concatenate([np.asarray(g.questions) for g in self.groups])
-        # outputs are computed group by group; this gathers them back into question order
-        self._inverse = np.argsort(order).astype(np.int32)
+        # outputs are computed group by group; `out[..., inverse]` gathers them back into
+        # question order (every engine that works in group order uses it)
+        self.inverse = np.argsort(order).astype(np.int32)
 
     @property
     def num_gvfs(self) -> int:
@@ -518,7 +519,7 @@ class Horde:
     def info(self, outputs) -> HordeInfo:
         """HordeInfo in question order from each group's (δ, z, rupee, mspbe, prediction, ρ,
         skipped, diverged, policy) outputs, with the surprise of each target policy."""
-        cat = [jnp.concatenate(parts)[self._inverse] for parts in zip(*outputs, strict=True)]
+        cat = [jnp.concatenate(parts)[self.inverse] for parts in zip(*outputs, strict=True)]
         delta, z, rupee, mspbe, prediction, rho, skipped, diverged, policy = cat
         live_z = jnp.where(diverged | jnp.isnan(z), -jnp.inf, z)
         policy_z = jax.ops.segment_max(live_z, policy, num_segments=len(self.spec.policies))

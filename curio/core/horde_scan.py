@@ -44,7 +44,7 @@ import numpy as np
 from curio.core import engine, gtd, progress, surprise
 from curio.core.horde import Horde, HordeState
 
-__all__ = ["scan"]
+__all__ = ["joined_params", "knowns", "pack", "scan", "unpack"]
 
 
 def scan(h: Horde, state: HordeState, stream, pi, *, unroll: int = 4):
@@ -106,18 +106,18 @@ def scan(h: Horde, state: HordeState, stream, pi, *, unroll: int = 4):
     if any(gs.learner.w.dtype != dtype for gs in groups):
         raise ValueError("state: every feature group must have the same dtype")
 
-    params = _joined_params(state)
+    params = joined_params(state)
     bounds = np.cumsum([0] + [gs.learner.w.shape[0] for gs in groups])
     # unsigned indices: the scatter needs no wrapping of negative ones
     rows = [jnp.asarray(stream["x"][g.name]).astype(jnp.uint32) for g in h.groups]
-    packed = [_pack(gs, jnp.stack) for gs in groups]
+    packed = [pack(gs, jnp.stack) for gs in groups]
     carry = (
         tuple(vectors for vectors, _ in packed),
         tuple(_row(r[0], g.num_features, dtype) for r, g in zip(rows, h.groups, strict=True)),
         jnp.concatenate([scalars for _, scalars in packed], axis=1),
         jnp.concatenate([gs.diverged for gs in groups]),
     )
-    xs = (tuple(r[1:] for r in rows), _knowns(params, stream, pi, action, dtype))
+    xs = (tuple(r[1:] for r in rows), knowns(params, stream, pi, action, dtype))
 
     def step(c, inputs):
         vectors, x, scalars, diverged = c
@@ -136,25 +136,25 @@ def scan(h: Horde, state: HordeState, stream, pi, *, unroll: int = 4):
     carry, delta = jax.lax.scan(step, carry, xs, unroll=max(1, min(unroll, steps)))
     vectors, _, scalars, diverged = carry
     new = tuple(
-        _unpack(gs, v, scalars[:, lo:hi], diverged[lo:hi])
+        unpack(gs, v, scalars[:, lo:hi], diverged[lo:hi])
         for v, gs, lo, hi in zip(vectors, groups, bounds[:-1], bounds[1:], strict=True)
     )
-    return HordeState(groups=new), delta[:, h._inverse]
+    return HordeState(groups=new), delta[:, h.inverse]
 
 
 # The packed layout of a feature group's state, which `scan` and the compiled replay loop
-# (`curio.experiments.replay_kernel`) both step: vectors [4, M, n] = (w, h, e, ⟨δe⟩) and
+# (`curio.core.horde_compiled`) both step: vectors [4, M, n] = (w, h, e, ⟨δe⟩) and
 # scalars [3, M] = (δ̄, var[δ], the progress weight).
 
 
-def _pack(gs, stack):
+def pack(gs, stack):
     """A group's (vectors, scalars), stacked with `stack` (`jnp.stack`, or `np.stack` for
     arrays the compiled loop writes in place)."""
     vectors = stack([gs.learner.w, gs.learner.h, gs.learner.e, gs.progress.dex])
     return vectors, stack([gs.surprise.mean, gs.surprise.var, gs.progress.weight])
 
 
-def _unpack(gs, vectors, scalars, diverged):
+def unpack(gs, vectors, scalars, diverged):
     """The group state `gs` with the packed vectors, scalars and diverged flags put back."""
     return gs._replace(
         learner=gtd.GTDState(w=vectors[0], h=vectors[1], e=vectors[2]),
@@ -164,12 +164,12 @@ def _unpack(gs, vectors, scalars, diverged):
     )
 
 
-def _joined_params(state: HordeState):
+def joined_params(state: HordeState):
     """Every GVF's parameters (α, β, λ, γ, cumulant, policy ...), in group order."""
     return jax.tree.map(lambda *a: jnp.concatenate(a), *[gs.params for gs in state.groups])
 
 
-def _knowns(params, stream, pi, action, dtype):
+def knowns(params, stream, pi, action, dtype):
     """[T, 4, M]: ρ, γₜ, γₜ₊₁ and the cumulant of every step, none of which depends on w."""
     signals = jnp.asarray(stream["signals"], dtype)
     mu = jnp.asarray(stream["mu"], dtype)

@@ -260,7 +260,7 @@ def replay(
       engine: how a `Horde` is stepped (a `FastHorde` always steps with its own update):
         "exact", `Horde.update` itself under `lax.scan`, so that δ is the very number the robot
         computed (max_delta_error 0 on a robot's own log); "scan", `horde_scan.scan`, the same
-        arithmetic in fewer XLA operations; "compiled", `replay_kernel`'s Numba loop, the same
+        arithmetic in fewer XLA operations; "compiled", `horde_compiled`'s Numba loop, the same
         arithmetic with no per-operation cost; "auto" (the default), "compiled" where Numba is
         installed, else "scan". "scan" and "compiled" equal "exact" to floating-point rounding.
       progress: optional callable(done, total) after each chunk.
@@ -353,12 +353,12 @@ def replay(
         return state, deltas if keep_delta else None, d_last, last
 
     def compiled(state, xs):
-        from curio.experiments import replay_kernel
+        from curio.core import horde_compiled
 
         stream, final = _split_last(xs)
         deltas = np.zeros((0, h.num_gvfs), np.float32)
         if stream is not None:
-            state, deltas = replay_kernel.run(h, state, stream, pi)
+            state, deltas = horde_compiled.run(h, state, stream, pi)
         state, d_last, last = final_step(state, final)
         return state, deltas if keep_delta else None, d_last, last
 
@@ -419,13 +419,13 @@ def _engine(h, engine: str) -> str:
             )
         return "exact"
     if engine == "auto":
-        from curio.experiments import replay_kernel
+        from curio.core import horde_compiled
 
-        return "compiled" if replay_kernel.available() else "scan"
+        return "compiled" if horde_compiled.available() else "scan"
     if engine == "compiled":
-        from curio.experiments import replay_kernel
+        from curio.core import horde_compiled
 
-        if not replay_kernel.available():
+        if not horde_compiled.available():
             raise ValueError(
                 "engine 'compiled' needs Numba (pip install 'curio-robot[replay]'); "
                 "engine 'scan' needs nothing more"

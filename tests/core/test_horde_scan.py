@@ -1,5 +1,5 @@
 """The replay engines against a lax.scan of Horde.update on the same known stream:
-horde_scan.scan (JAX) and replay_kernel.run (the compiled loop, where Numba is installed)."""
+horde_scan.scan (JAX) and horde_compiled.run (the compiled loop, where Numba is installed)."""
 
 from __future__ import annotations
 
@@ -10,12 +10,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from curio.core import horde_scan
-from curio.experiments import replay_kernel
+from curio.core import horde_compiled, horde_scan
 from tests.core.test_horde import HORDE, T, _diverge, make_stream
 from tests.helpers import typed, x64
 
-NEEDS_NUMBA = pytest.mark.skipif(not replay_kernel.available(), reason="needs numba")
+NEEDS_NUMBA = pytest.mark.skipif(not horde_compiled.available(), reason="needs numba")
 ENGINES = pytest.mark.parametrize("engine", ["scan", pytest.param("compiled", marks=NEEDS_NUMBA)])
 
 
@@ -49,7 +48,7 @@ def both(stream, dtype, state=None, unroll=4, engine="scan"):
     want = jax.device_get(by_update(state, stream))
     flat = rows(stream)
     if engine == "compiled":
-        got = replay_kernel.run(HORDE, state, flat, stream["pi"])
+        got = horde_compiled.run(HORDE, state, flat, stream["pi"])
     elif unroll == 4:  # the default, compiled once for every example
         got = by_scan(state, flat, stream["pi"])
     else:

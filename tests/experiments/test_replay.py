@@ -11,9 +11,9 @@ import pytest
 
 from curio.agents.surprise import AgentConfig, SurpriseAgent
 from curio.cli import main
-from curio.core import behavior, horde
+from curio.core import behavior, horde, horde_compiled
 from curio.core.fast_horde import FastHorde
-from curio.experiments import replay, replay_kernel
+from curio.experiments import replay
 
 STEPS = 240
 
@@ -26,7 +26,7 @@ def log_dir(tmp_path_factory):
 
 @pytest.mark.parametrize("engine", ["exact", "scan", "compiled"])
 def test_the_agents_gvfs_replay_to_the_logged_delta(log_dir, engine):
-    if engine == "compiled" and not replay_kernel.available():
+    if engine == "compiled" and not horde_compiled.available():
         pytest.skip("needs numba (curio[replay])")
     tr = replay.load_transitions(log_dir)
     assert len(tr) == STEPS + 1 and tr.skipped == 0  # the initial features, then every cycle

@@ -131,11 +131,11 @@ def _kernel():
 
 @jax.jit
 def _knowns(params, stream, pi):
-    """[T, 4, M] for every GVF in group order: `horde_scan._knowns`, compiled."""
+    """[T, 4, M] for every GVF in group order: `horde_scan.knowns`, compiled."""
     from curio.core import horde_scan
 
     dtype = params.gamma.dtype
-    return horde_scan._knowns(params, stream, pi, jax.numpy.asarray(stream["action"]), dtype)
+    return horde_scan.knowns(params, stream, pi, jax.numpy.asarray(stream["action"]), dtype)
 
 
 def run(h, state, stream, pi):
@@ -154,7 +154,7 @@ def run(h, state, stream, pi):
     dtype = np.dtype(state.groups[0].learner.w.dtype)
     # ρ, γ and the cumulants of every step, as horde_scan finds them
     knowns = _knowns(
-        horde_scan._joined_params(state), {k: stream[k] for k in ("signals", "mu", "action")}, pi
+        horde_scan.joined_params(state), {k: stream[k] for k in ("signals", "mu", "action")}, pi
     )
     knowns = np.asarray(knowns)
     spec = h.spec
@@ -167,13 +167,13 @@ def run(h, state, stream, pi):
     for g, gs in zip(h.groups, state.groups, strict=True):
         gs = jax.device_get(gs)
         p = gs.params
-        vectors, scalars = horde_scan._pack(gs, np.stack)
+        vectors, scalars = horde_scan.pack(gs, np.stack)
         diverged = np.array(gs.diverged, bool)
         known = np.ascontiguousarray(knowns[:, :, col : col + len(g.questions)])
         coefs = np.stack([p.alpha, p.beta, p.lam]).astype(dtype)
         idx = np.ascontiguousarray(np.asarray(stream["x"][g.name]), np.int64)
         group_scan(vectors, scalars, diverged, idx, known, coefs, consts, out, col)
-        groups.append(horde_scan._unpack(gs, vectors, scalars, diverged))
+        groups.append(horde_scan.unpack(gs, vectors, scalars, diverged))
         col += len(g.questions)
     new = HordeState(groups=tuple(jax.tree.map(jax.numpy.asarray, gs) for gs in groups))
-    return new, out[:, h._inverse]
+    return new, out[:, h.inverse]
