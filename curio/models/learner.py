@@ -35,7 +35,15 @@ from curio.models import reward as rw
 from curio.models.imitation import imitation_loss, margin_loss
 from curio.models.networks import Autoencoder, ForwardModel, QNetwork, to_float
 
-__all__ = ["REWARDS", "Learner", "LearnerConfig", "LearnerState", "TrainInfo"]
+__all__ = [
+    "RANGES",
+    "REWARDS",
+    "Learner",
+    "LearnerConfig",
+    "LearnerState",
+    "TrainInfo",
+    "learner_config",
+]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -103,6 +111,49 @@ class LearnerConfig:
 # not to pay for what the models cannot learn (in the rooms all three still pay most for turning
 # fast on the spot: docs/rooms.md)
 REWARDS = ("error", "disagreement", "progress", "novelty")
+
+# (low, high) of each number of `LearnerConfig`, None for no bound: every `[learner]` table
+# (`configs/curious_rooms.toml`, its `[dream]`, `configs/robot_rooms.toml`) is checked against these
+RANGES: dict[str, tuple] = {
+    "code_size": (1, 4096),
+    "members": (1, 64),
+    "eta": (0.0, None),
+    "gamma": (0.0, 0.9999),
+    "model_learning_rate": (0.0, 1.0),
+    "q_learning_rate": (0.0, 1.0),
+    "target_period": (1, None),
+    "dream_horizon": (0, 1000),
+    "dream_batch": (1, 4096),
+    "dream_weight": (0.0, None),
+    "dream_epsilon": (0.0, 1.0),
+    "speed_step": (1e-3, 0.5),
+    "max_speed": (0.01, 0.5),
+    "novelty_memory": (1, 10**6),
+}
+
+
+def learner_config(table, path="<config>", section: str = "learner", **changes) -> LearnerConfig:
+    """A `[learner]` TOML table (a dict) as a LearnerConfig, checked against `RANGES`.
+
+    Args:
+      table: the table's keys and values; `reward` is one of REWARDS.
+      path, section: what errors name.
+      **changes: fields set after the table's (e.g. the world's speeds).
+
+    Raises:
+      ValueError: naming `path`, the key and what is allowed.
+    """
+    from curio.config import check_table
+
+    table = dict(table)
+    reward = table.pop("reward", LearnerConfig.reward)
+    if reward not in REWARDS:
+        raise ValueError(f"{path}: {section}.reward must be one of {list(REWARDS)}, got {reward!r}")
+    values = {**check_table(path, section, LearnerConfig, table, RANGES), **changes}
+    try:
+        return LearnerConfig(**values, reward=reward)
+    except ValueError as err:
+        raise ValueError(f"{path}: [{section}] {err}") from err
 
 
 class LearnerState(NamedTuple):

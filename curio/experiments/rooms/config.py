@@ -12,6 +12,7 @@ from typing import Any
 
 from curio.config import check_table, check_value
 from curio.experiments.rooms.demonstrations import WALL_SIDE
+from curio.models.learner import RANGES as LEARNER_RANGES
 from curio.models.learner import REWARDS, LearnerConfig
 
 POLICIES = ("random", "demonstrator", "imitation", "curiosity", "imitation_curiosity", "dream")
@@ -265,22 +266,7 @@ RANGES: dict[str, dict[str, tuple]] = {
         "imitation_weight": (0.0, 1000.0),
         "imitation_margin": (0.0, 100.0),
     },
-    "learner": {
-        "code_size": (1, 4096),
-        "members": (1, 64),
-        "eta": (0.0, None),
-        "gamma": (0.0, 0.9999),
-        "model_learning_rate": (0.0, 1.0),
-        "q_learning_rate": (0.0, 1.0),
-        "target_period": (1, None),
-        "dream_horizon": (0, 1000),
-        "dream_batch": (1, 4096),
-        "dream_weight": (0.0, None),
-        "dream_epsilon": (0.0, 1.0),
-        "speed_step": (1e-3, 0.5),
-        "max_speed": (0.01, 0.5),
-        "novelty_memory": (1, 10**6),
-    },
+    "learner": LEARNER_RANGES,  # beside LearnerConfig, in curio.models.learner
     "evaluation": {"runs": (1, 4096), "seconds": (0.0, None), "epsilon": (0.0, 1.0)},
 }
 
