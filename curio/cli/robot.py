@@ -1,4 +1,5 @@
-"""`curio robot`: seed A's surprise agent on an iRobot Create, a Create 2, or the fake Create.
+"""`curio robot`: seed A's surprise agent (or seed B's curious one, `--agent rooms`) on an iRobot
+Create, a Create 2, or the fake Create.
 
 The argument parsing and the exit codes; the run itself is `curio.robot.session.run`. Only
 argparse and the standard library (and curio's standard-library-only `robot.faults` and
@@ -12,7 +13,7 @@ import argparse
 import math
 import sys
 
-from curio.robot.session import DEFAULT_CONFIG, FAULT_KINDS, SAFETY_KINDS, run
+from curio.robot.session import AGENTS, DEFAULT_CONFIGS, FAULT_KINDS, SAFETY_KINDS, run
 
 __all__ = ["add_parser"]
 
@@ -70,7 +71,27 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="V4L2 index (0), a path or URL OpenCV opens, or 'fake' (the fake Create's); "
         "default 'fake' with --port fake, else 0",
     )
-    p.add_argument("--config", default=DEFAULT_CONFIG, help="TOML file ([agent] and [robot])")
+    p.add_argument(
+        "--agent",
+        choices=AGENTS,
+        default="surprise",
+        help="seed A's surprise agent (default), or rooms: seed B's curious DQN, learning on a "
+        "thread beside the loop (with --port fake the fake Create drives in the rooms world)",
+    )
+    p.add_argument(
+        "--run",
+        dest="run_dir",  # `run` is the sub-command's handler
+        default=None,
+        metavar="RUNDIR",
+        help="with --agent rooms: a `curio rooms` run directory whose pre-trained networks "
+        "(checkpoints step 0) the agent starts from (default: fresh networks)",
+    )
+    p.add_argument(
+        "--config",
+        default=None,
+        help="TOML file ([agent] and [robot]; [learner] too for rooms); default "
+        + ", ".join(f"{v} for {k}" for k, v in DEFAULT_CONFIGS.items()),
+    )
     p.add_argument(
         "--duration", type=_duration, default=None, help="seconds to run (default: until Ctrl-C)"
     )
@@ -110,6 +131,8 @@ def _run(args: argparse.Namespace) -> int:
             overwrite=args.overwrite,
             view=not args.quiet,
             teleop=args.teleop,
+            agent=args.agent,
+            run_dir=args.run_dir,
         )
     except ValueError as err:
         print(f"curio robot: {err}", file=sys.stderr)

@@ -87,6 +87,7 @@ READY_TIMEOUT_S = 120.0  # the child imports JAX and compiles the world before i
 MM_PER_COUNT = math.pi * 72.0 / 508.8
 _HEADER_BYTES = 64  # the camera's shared memory: a header, then the image
 _SLOW_S = 0.02  # a turn of the child's loop longer than this is recorded (slow_turns.jsonl)
+WORLDS = ("pen", "rooms")  # the worlds the fake's body can drive in
 
 
 # --- the parent's side --------------------------------------------------------------------------
@@ -165,6 +166,7 @@ class _Records:
         self.receipt_t = array.array("d")
         self.receipt_wheels = array.array("h")
         self.modes: list[tuple[float, int]] = []
+        self.rooms: list[tuple[float, int]] = []  # (t, room) of each room entered, in order
         self.events: dict[int, dict] = {}
         self.ready = threading.Event()
         self.t0: float | None = None
@@ -191,6 +193,8 @@ class _Records:
                         self.events[record[1]]["t_end"] = record[2]
                     elif kind == "mode":
                         self.modes.append((record[1], record[2]))
+                    elif kind == "room":
+                        self.rooms.append((record[1], record[2]))
                     elif kind == "ready":
                         self.t0 = record[1]
                         self.priority = record[2] if len(record) > 2 else None
@@ -287,6 +291,12 @@ class FakeHandle:
         with self._records.lock:
             return list(self._records.modes)
 
+    def rooms_entered(self) -> list[tuple[float, int]]:
+        """Every room of the rooms world the Create entered so far, in order: (t_monotonic,
+        room 0–5); none in the pen."""
+        with self._records.lock:
+            return list(self._records.rooms)
+
     def events(self) -> list[dict]:
         """Every fault injected so far: `kind`, `t_start`, `t_end` (monotonic s) and its params.
 
@@ -326,6 +336,8 @@ def spawn(
     camera: bool = True,
     record_dir=None,
     priority: tuple[int, int] = (0, 0),
+    world: str = "pen",
+    fov: float | None = None,
 ) -> FakeHandle:
     """Start a fake Create in a child process on a pseudo-terminal; returns once it streams.
 
@@ -344,6 +356,10 @@ def spawn(
         stands in for the Create's own processor, which no load on the computer delays, and it
         stamps every Drive Direct as it reads it; at normal priority on a loaded machine its
         stamps would measure its own scheduling, not the stop's.
+      world: "pen", seed A's pen with a 120×160 colour camera, or "rooms", seed B's corridor
+        with six rooms (`curio.envs.Rooms`, from its fixed start pose) with a 64×64 grey one;
+        the rooms the Create enters are counted (`FakeHandle.rooms_entered`).
+      fov: the rooms camera's horizontal field of view, rad (default the world's camera's).
 
     Raises:
       ValueError: an unknown model or a fault that is not a FaultSpec.
@@ -354,6 +370,8 @@ def spawn(
     from multiprocessing import shared_memory
 
     oi_model = oi._model(model)
+    if world not in WORLDS:
+        raise ValueError(f"world must be one of {WORLDS}, got {world!r}")
     faults = list(faults)
     for f in faults:
         if not isinstance(f, FaultSpec):
@@ -361,7 +379,7 @@ def spawn(
     if record_dir is not None:
         record_dir = os.fspath(record_dir)
         os.makedirs(record_dir, exist_ok=True)
-    shape = (120, 160, 3)  # the pen camera's image
+    shape = (120, 160, 3) if world == "pen" else (64, 64, 1)  # the world camera's image
     shm = shared_memory.SharedMemory(create=True, size=_HEADER_BYTES + math.prod(shape))
     shm.buf[:_HEADER_BYTES] = bytes(_HEADER_BYTES)
     tmpdir = tempfile.mkdtemp(prefix="curio-fake-")
@@ -378,6 +396,8 @@ def spawn(
         "shape": shape,
         "records_fd": write_fd,
         "priority": [int(priority[0]), int(priority[1])],
+        "world": world,
+        "fov": None if fov is None else float(fov),
     }
     env = dict(os.environ)
     env["XLA_FLAGS"] = (
@@ -481,7 +501,14 @@ class _Fake:
         self.rng = np.random.default_rng(config["seed"])
         self.camera_on = config["camera"]
         body = envs.CREATE if self.model.name == "create1" else envs.CREATE2
-        self.env = env = envs.Pen(body=body, dt=PERIOD_S)
+        if config.get("world", "pen") == "rooms":  # seed B's corridor, from its start pose
+            fov = config.get("fov") or cam.ROOMS_CAMERA.fov
+            camera = cam.Camera(height=64, width=64, channels=1, fov=fov)
+            env = envs.Rooms(camera=camera, body=body, dt=PERIOD_S, fixed_start=True)
+        else:
+            env = envs.Pen(body=body, dt=PERIOD_S)
+        self.env = env
+        self.entered = np.zeros(len(env.layout.rooms), bool)
         self._State = State
         self._jnp = jnp
 
@@ -741,6 +768,11 @@ class _Fake:
         action = jnp.asarray([left / 1000.0, right / 1000.0], jnp.float32)
         self.ps, obs = self._physics(self.ps, action)
         self.obs = obs = self._device_get(obs)
+        if len(self.entered):
+            entered = np.asarray(self._device_get(self.ps.rooms_entered), bool)
+            for room in np.flatnonzero(entered & ~self.entered):
+                self.emit("room", time.monotonic(), int(room))
+            self.entered = entered
         distance_mm = float(obs["distance"]) * 1000.0
         angle = float(obs["angle"])
         self.distance_mm += distance_mm

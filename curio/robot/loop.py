@@ -605,7 +605,7 @@ class Loop:
             "period_ms": _percentiles(list(self.recent_period)),
             "compute_ms": _percentiles(list(self.recent_compute)),
             "z": None if info is None else np.asarray(getattr(info, "z", [])).tolist(),
-            "policy": None if info is None else int(getattr(info, "policy", -1)),
+            "policy": None if not hasattr(info, "policy") else int(info.policy),  # seed A's
             "stale_stops": self.watchdog.stale_stops,
             "overruns": self.summary.overruns,
             "parse_errors": stats.parse_errors,

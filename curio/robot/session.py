@@ -1,5 +1,6 @@
-"""A robot run: seed A's surprise agent (or the keyboard) on an iRobot Create, a Create 2, or the
-fake Create, with its config, its output directory, its faults and its metrics.
+"""A robot run: seed A's surprise agent, seed B's curious agent (`agent="rooms"`) or the keyboard
+on an iRobot Create, a Create 2, or the fake Create, with its config, its output directory, its
+faults and its metrics.
 
 `run(port=..., ...)` is what `curio robot` (`curio.cli.robot`) calls: it starts the fake (for
 `port="fake"`), the camera, the driver and the 30 ms loop, and writes the log, the checkpoints
@@ -19,7 +20,9 @@ from typing import Any
 from curio.robot.faults import FAULT_KINDS
 
 __all__ = [
+    "AGENTS",
     "DEFAULT_CONFIG",
+    "DEFAULT_CONFIGS",
     "FAULT_KINDS",
     "METRIC_KEYS",
     "SAFETY_KINDS",
@@ -30,6 +33,9 @@ __all__ = [
 ]
 
 DEFAULT_CONFIG = "configs/robot_create.toml"
+AGENTS = ("surprise", "rooms")  # seed A's agent, seed B's
+# each agent's config file when none is given
+DEFAULT_CONFIGS = {"surprise": DEFAULT_CONFIG, "rooms": "configs/robot_rooms.toml"}
 # asked for by name: the OI then drops to Passive (and the wheels are held until acknowledged),
 # or the run ends
 SAFETY_KINDS = ("cliff", "wheel_drop", "agent_kill")
@@ -73,14 +79,17 @@ _OUTPUTS = ("log", "checkpoints", "fake", "metrics.json", "config.toml", "demo",
 
 @dataclasses.dataclass(frozen=True)
 class RobotRunConfig:
-    """A robot config file: `[agent]` (seed A's surprise agent) and `[robot]` (the shell)."""
+    """A robot config file: `[agent]` (seed A's surprise agent, or seed B's curious one with
+    its `[learner]`) and `[robot]` (the shell)."""
 
     agent: Any
     robot: Any
+    learner: Any = None  # seed B's LearnerConfig (`agent="rooms"`), None for seed A
 
 
-def load_config(path: str | pathlib.Path) -> RobotRunConfig:
-    """Read a robot config TOML file: `[agent]` as in `configs/surprise_pen.toml`, `[robot]`.
+def load_config(path: str | pathlib.Path, agent: str = "surprise") -> RobotRunConfig:
+    """Read a robot config TOML file: `[agent]` as in `configs/surprise_pen.toml`, `[robot]`;
+    for `agent="rooms"`, `[agent]` and `[learner]` as in `configs/robot_rooms.toml`.
 
     Raises:
       ValueError: naming the file and the key, for an unknown section or key, a value of the
@@ -91,15 +100,18 @@ def load_config(path: str | pathlib.Path) -> RobotRunConfig:
         text = path.read_text()
     except OSError as err:
         raise ValueError(f"{path}: cannot read the config: {err}") from err
-    return parse_config(text, path)
+    return parse_config(text, path, agent)
 
 
-def parse_config(text: str, path: str | pathlib.Path = "<config>") -> RobotRunConfig:
+def parse_config(
+    text: str, path: str | pathlib.Path = "<config>", agent: str = "surprise"
+) -> RobotRunConfig:
     """`load_config` on TOML text, e.g. a log's `meta["config_text"]` (for `curio replay`).
 
     Args:
       text: the TOML.
       path: what error messages call it.
+      agent: "surprise" (seed A's) or "rooms" (seed B's), whose `[agent]` table it is.
     """
     import tomllib
 
@@ -111,6 +123,22 @@ def parse_config(text: str, path: str | pathlib.Path = "<config>") -> RobotRunCo
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise ValueError(f"{path}: cannot read the config: {err}") from err
+    if agent not in AGENTS:
+        raise ValueError(f"agent must be one of {AGENTS}, got {agent!r}")
+    if agent == "rooms":
+        from curio.agents import rooms
+
+        for name in data:
+            if name not in ("agent", "learner", "robot"):
+                raise ValueError(
+                    f"{path}: unknown section [{name}]; allowed: ['agent', 'learner', 'robot']"
+                )
+        agent_config, learner = rooms.rooms_config(text, path)
+        robot = RobotConfig(
+            **check_table(path, "robot", RobotConfig, data.get("robot", {}), ROBOT_RANGES)
+        )
+        check_stop_limits(robot, path)
+        return RobotRunConfig(agent=agent_config, robot=robot, learner=learner)
     sections = {"agent": surprise.AgentConfig, "robot": RobotConfig}
     for name in data:
         if name not in sections:
@@ -244,13 +272,15 @@ def run(
     port: str,
     model: str = "create2",
     camera: str | None = None,
-    config_path: str | pathlib.Path = DEFAULT_CONFIG,
+    config_path: str | pathlib.Path | None = None,
     duration: float | None = None,
     faults: list[str] | str = (),
     out: str | pathlib.Path = "runs/robot",
     overwrite: bool = False,
     view: bool = True,
     teleop: bool = False,
+    agent: str = "surprise",
+    run_dir: str | pathlib.Path | None = None,
     keys=None,
     err=None,
 ) -> int:
@@ -260,6 +290,12 @@ def run(
     loop, watchdog and log, and every decision's frame, speeds and action recorded in
     `out/demo` for seed B's imitation (`[demo] files` in a rooms config). `keys`, an iterable
     of key characters, stands in for the terminal (for tests and scripts).
+
+    `agent="rooms"` runs seed B's curious agent (`curio.agents.rooms`): it acts in the cycle,
+    and its networks learn on a thread beside the loop (`curio.robot.trainer`); `run_dir`, a
+    `curio rooms` run, gives the pre-trained networks (else fresh ones). On the fake Create
+    the body then drives in the rooms world, and `metrics.json` counts the rooms it entered.
+    Its decisions are recorded in `out/demo` as tele-operation's are.
 
     Returns:
       The exit code: 0 for a run that ended by its duration or a signal, 1 when the loop
@@ -281,8 +317,19 @@ def run(
         raise ValueError(f"--model must be create1 or create2, got {model!r}")
     if teleop and keys is None and not sys.stdin.isatty():
         raise ValueError("--teleop reads keys from a terminal, and stdin is not one")
-    config_path = pathlib.Path(config_path)
-    config = load_config(config_path)
+    if agent not in AGENTS:
+        raise ValueError(f"--agent must be one of {', '.join(AGENTS)}, got {agent!r}")
+    if teleop and agent != "surprise":
+        raise ValueError("--teleop drives from the keyboard: it takes no --agent")
+    if run_dir is not None and agent != "rooms":
+        raise ValueError("--run gives seed B's pre-trained networks: it needs --agent rooms")
+    config_path = pathlib.Path(config_path if config_path is not None else DEFAULT_CONFIGS[agent])
+    config = load_config(config_path, agent)
+    pretrained = None
+    if run_dir is not None:
+        from curio.agents import rooms
+
+        pretrained = rooms.load_pretrained(run_dir)
     config_text = config_path.read_text()
     _prepare_out(out, overwrite)
     try:
@@ -300,6 +347,9 @@ def run(
             config=config,
             config_text=config_text,
             fake_port=fake_port,
+            agent_name=agent,
+            run_dir=run_dir,
+            pretrained=pretrained,
         )
     except BaseException:
         if not (out / "metrics.json").exists():
@@ -337,6 +387,9 @@ def _run_prepared(
     config,
     config_text,
     fake_port,
+    agent_name="surprise",
+    run_dir=None,
+    pretrained=None,
 ) -> int:
     import json
     import time
@@ -355,8 +408,10 @@ def _run_prepared(
     from curio.robot.loop import SAFETY_HOLDS, Loop, make_step
     from curio.robot.view import View
 
-    if teleop:
+    rooms = agent_name == "rooms"
+    if teleop or rooms:
         from curio.agents import keyboard
+    if teleop:
         from curio.robot import teleop as teleop_shell
 
     rc = config.robot
@@ -383,12 +438,14 @@ def _run_prepared(
                 record_dir=out / "fake",
                 # just below the driver: it stands in for the Create's own processor
                 priority=(max(rc.driver_rt_priority - 1, 0), rc.driver_nice),
+                # seed B's agent drives in seed B's world
+                world="rooms" if rooms else "pen",
             )
             port = handle.port
         size = (rc.image_height, rc.image_width)
         if camera == "fake":
             cam = handle.camera()
-        elif teleop:  # seed B's input straight from the grabber
+        elif teleop or rooms:  # seed B's input straight from the grabber
             cam = Camera(camera, size=keyboard.IMAGE_SHAPE[:2], channels=1)
         else:
             cam = Camera(camera, size=size)
@@ -431,6 +488,38 @@ def _run_prepared(
             extra = dict(
                 checkpointer=None, not_taken=agent.not_taken, trainer=teleop_shell.recorder(demo)
             )
+        elif rooms:
+            from curio.agents.rooms import IMAGE_SHAPE, RoomsAgent
+            from curio.models.actions import ACTION_NAMES
+            from curio.robot.trainer import Learning, decision_recorder
+
+            learner_config, nets = pretrained if pretrained is not None else (config.learner, None)
+            agent = RoomsAgent(config.agent, learner_config, pretrained=nets)
+            step = make_step(agent.act, jax.random.fold_in(key, 1))
+            meta.update(
+                mode="rooms",
+                agent="rooms",
+                run=None if run_dir is None else str(run_dir),
+                action_names=list(ACTION_NAMES),
+                image_shape=list(IMAGE_SHAPE),
+                decision_cycles=config.agent.decision_cycles,
+                speed_step=agent.learner_config.speed_step,
+                max_speed=agent.learner_config.max_speed,
+                learner=dataclasses.asdict(agent.learner_config),
+            )
+            ckpt = Checkpointer(out / "checkpoints", max_to_keep=rc.checkpoint_keep)
+            # every decision's frame, speeds and executed action, as tele-operation records them
+            demo = log.Writer(out / "demo", meta, chunk_records=8)
+            learning = Learning(
+                agent,
+                lambda: loop.state,
+                lambda update: loop.post(update),
+                jax.random.fold_in(key, 2),
+                record=decision_recorder(demo),
+            )
+            extra = dict(
+                checkpointer=ckpt, not_taken=jax.jit(agent.not_taken), trainer=learning.run
+            )
         else:
             agent = SurpriseAgent(config.agent)
             curious_start = round(rc.curious_after_s / rc.period)
@@ -465,7 +554,15 @@ def _run_prepared(
         loop.wait_ready(rc.startup_timeout_s)
         obs, _, _ = loop.observation()
         loop.state = agent.init(jax.random.fold_in(key, 0), obs)
-        if not teleop:
+        if rooms:
+            print(
+                "curio robot: seed B's agent with "
+                + (f"the networks pre-trained in {run_dir}" if run_dir else "fresh networks")
+                + "; compiling its update ...",
+                file=err,
+            )
+            learning.warm(loop.state)
+        elif not teleop:
             # the first cycle learns from the transition out of these features: `curio replay`
             # reads them to rerun the log exactly
             s0 = loop.state
@@ -489,7 +586,9 @@ def _run_prepared(
         loop.warm()
         view = view and not teleop  # the live view shows the agent's predictions
         if view:
-            live = View(loop.snapshot, meta["gvf_names"], meta["policy_names"], stream=err)
+            live = View(
+                loop.snapshot, meta.get("gvf_names", []), meta.get("policy_names", []), stream=err
+            )
             live.start()
         print(
             f"curio robot: running{f' for {duration} s' if duration else ' until Ctrl-C'}; "
@@ -517,9 +616,9 @@ def _run_prepared(
             acker.close()
             if view:
                 live.close()
-            if teleop:
+            if teleop or rooms:
                 demo.close()  # after the loop ended its recorder
-            else:
+            if not teleop:
                 ckpt.close()
     finally:
         if link is not None:
@@ -576,6 +675,12 @@ def _run_prepared(
             recorded = {}
         metrics["demo_decisions"] = len(recorded.get("action", ()))
         metrics["demo_key_decisions"] = int(np.sum(recorded.get("action", np.zeros(0)) >= 0))
+    if rooms:
+        entered = handle.rooms_entered() if handle is not None else None
+        metrics["rooms_entered"] = None if entered is None else len({r for _, r in entered})
+        metrics["rooms"] = None if entered is None else [r for _, r in entered]
+        metrics["learner"] = learning.summary()
+        metrics["decisions"] = int(np.sum(logged.records.get("decision", np.zeros(0))))
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
     # every stop's trail, for finding where a long one spent its time: the faults (the fake's
     # and the agent's own), the agent's watchdog holds, the driver's stops, the port's outages
@@ -603,6 +708,19 @@ def _run_prepared(
         file=err,
     )
     print(f"curio robot: metrics in {out / 'metrics.json'}", file=err)
+    if rooms:
+        lm = metrics["learner"]
+        print(
+            f"curio robot: seed B's agent made {metrics['decisions']} decisions and "
+            f"{lm['updates']} updates (update p50 {_fmt(lm['update_ms']['p50'])} ms)"
+            + (f"; the learner stopped: {lm['error']}" if lm["error"] else "")
+            + (
+                f"; rooms entered: {metrics['rooms_entered']} of 6 {metrics['rooms']}"
+                if metrics["rooms_entered"] is not None
+                else "; rooms entered: not known off the fake Create"
+            ),
+            file=err,
+        )
     if teleop:
         print(
             f"curio robot: recorded {metrics['demo_decisions']} decisions, "

@@ -18,12 +18,14 @@ ROOT = pathlib.Path(__file__).resolve().parents[2]
 def test_arguments_are_checked_before_anything_starts(tmp_path, capsys):
     parse = curio_cli.build_parser().parse_args
     args = parse(["robot", "--port", "fake", "--faults", "all"])
-    assert (args.model, args.camera, args.faults, args.config) == (
+    assert (args.model, args.camera, args.faults, args.config, args.agent) == (
         "create2",
         None,
         "all",
-        session.DEFAULT_CONFIG,
+        None,  # each agent's own: session.DEFAULT_CONFIGS
+        "surprise",
     )
+    assert session.DEFAULT_CONFIGS["surprise"] == session.DEFAULT_CONFIG
     assert parse(["robot", "--port", "fake", "--faults", "stall,drop"]).faults == ["stall", "drop"]
     for bad in (["--faults", "fire"], ["--duration", "-1"], ["--model", "roomba"]):
         with pytest.raises(SystemExit):
