@@ -39,10 +39,12 @@ from curio.models import actions, dqn, replay
 from curio.models.learner import Learner, LearnerConfig, LearnerState, TrainInfo, learner_config
 
 __all__ = [
+    "ACTION_NAMES",
     "IMAGE_SHAPE",
     "RANGES",
     "RoomsAgent",
     "RoomsAgentConfig",
+    "RoomsChange",
     "RoomsInfo",
     "RoomsState",
     "load_pretrained",
@@ -50,6 +52,7 @@ __all__ = [
 ]
 
 IMAGE_SHAPE = (64, 64, 1)  # seed B's input: 64×64 grey
+ACTION_NAMES = actions.ACTION_NAMES  # the four actions, for a shell that logs them
 
 
 @dataclasses.dataclass(frozen=True)
@@ -187,6 +190,23 @@ class RoomsState(NamedTuple):
     since: jax.Array
     decisions: jax.Array
     lost: jax.Array
+
+
+class RoomsChange(NamedTuple):
+    """What one cycle changes of a RoomsState (`RoomsAgent.cycle`): its fields of the same
+    names, and the learner's `reward_std`, `episodic` and `episodic_size`."""
+
+    replay: replay.ReplayState
+    speeds: jax.Array
+    before: jax.Array
+    image: jax.Array
+    action: jax.Array
+    since: jax.Array
+    decisions: jax.Array
+    lost: jax.Array
+    reward_std: Any
+    episodic: Any
+    episodic_size: Any
 
 
 class RoomsInfo(NamedTuple):
@@ -344,6 +364,9 @@ class RoomsAgent:
     def act(self, state: RoomsState, obs, key) -> tuple[RoomsState, jax.Array, RoomsInfo]:
         """One cycle: at a decision, learn the transition into the replay and choose.
 
+        `advance(state, cycle(state, obs, key)[0])`: a shell that runs it every 30 ms jits
+        `cycle` alone and calls `advance` outside (`curio.robot.loop.make_step(advance=...)`).
+
         Args:
           state: RoomsState.
           obs: the observation dict; `image` the 64×64 grey frame, uint8 [64, 64, 1].
@@ -351,6 +374,30 @@ class RoomsAgent:
 
         Returns:
           (new state, Drive Direct [left, right] m/s, RoomsInfo).
+        """
+        change, command, info = self.cycle(state, obs, key)
+        return self.advance(state, change), command, info
+
+    def advance(self, state: RoomsState, change: RoomsChange) -> RoomsState:
+        """`state` after a cycle that changed `change` (`cycle`'s first result); pure Python,
+        no computation."""
+        c = change._asdict()
+        learner = state.learner._replace(
+            reward_std=c.pop("reward_std"),
+            episodic=c.pop("episodic"),
+            episodic_size=c.pop("episodic_size"),
+        )
+        return state._replace(learner=learner, **c)
+
+    def cycle(self, state: RoomsState, obs, key) -> tuple[RoomsChange, jax.Array, RoomsInfo]:
+        """`act` returning only what a cycle changes (RoomsChange), not the whole state.
+
+        Note: the networks and the optimiser states (some 150 arrays, 3.5 MB with the shipped
+        config) are only read by a cycle; a jitted `act` copies them into its result all the
+        same (a jitted call's output never shares an input's buffer unless it was donated, and
+        the learner thread reads the acting state, so nothing is donated). Measured on the
+        2-core machine under load: 12 ms a call for that copy alone, against 1.6 ms to read
+        the whole state. A jitted `cycle` returns the small arrays and `advance` puts them in.
         """
         c, lc = self.config, self.learner_config
         frame = _frame(obs["image"])
@@ -366,8 +413,7 @@ class RoomsAgent:
         )
         ls = state.learner
 
-        # the networks run at decisions only; the branches return small arrays, so the state's
-        # big ones (the networks, the optimisers, the replay) pass through `act` uncopied
+        # the networks run at decisions only
         def networks(_):
             reward = self.learner.online_reward(ls, step)
             seen = self.learner.remember(self.learner.observe(ls, reward), step)
@@ -380,11 +426,6 @@ class RoomsAgent:
 
         reward, q, reward_std, episodic, episodic_size = jax.lax.cond(decide, networks, idle, None)
         keep = lambda new, old: jax.tree.map(lambda a, b: jnp.where(valid, a, b), new, old)  # noqa: E731
-        lstate = ls._replace(
-            reward_std=keep(reward_std, ls.reward_std),
-            episodic=keep(episodic, ls.episodic),
-            episodic_size=keep(episodic_size, ls.episodic_size),
-        )
         # `replay.add` of this one transition where it is valid (else the ring is unchanged)
         memory = jax.lax.cond(valid, lambda m: replay.add(m, step), lambda m: m, state.replay)
         chosen = dqn.epsilon_greedy(key, q[None], c.epsilon)[0]
@@ -396,8 +437,7 @@ class RoomsAgent:
             ),
             state.speeds,
         ).astype(jnp.float32)
-        new = state._replace(
-            learner=lstate,
+        change = RoomsChange(
             replay=memory,
             speeds=speeds,
             before=jnp.where(decide, state.speeds, state.before),
@@ -406,6 +446,9 @@ class RoomsAgent:
             since=jnp.where(decide, 0, state.since + 1).astype(jnp.int32),
             decisions=(state.decisions + decide).astype(jnp.int32),
             lost=state.lost & ~decide,
+            reward_std=keep(reward_std, ls.reward_std),
+            episodic=keep(episodic, ls.episodic),
+            episodic_size=keep(episodic_size, ls.episodic_size),
         )
         info = RoomsInfo(
             decision=decide,
@@ -415,10 +458,10 @@ class RoomsAgent:
             learned_action=jnp.where(valid, executed, -1).astype(jnp.int32),
             reward=jnp.where(valid, reward, jnp.nan).astype(jnp.float32),
             q=q,
-            decisions=new.decisions,
+            decisions=change.decisions,
             memories=memory.size,
         )
-        return new, speeds, info
+        return change, speeds, info
 
     # --- learning, off the cycle ------------------------------------------------------------
 

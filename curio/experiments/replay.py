@@ -95,6 +95,12 @@ def load_transitions(log_dir) -> Transitions:
 
     lg = robot_log.read(log_dir)
     meta, rec = lg.meta, lg.records
+    if meta.get("agent") == "rooms":
+        raise ValueError(
+            f"{log_dir}: a log of seed B's agent (`curio robot --agent rooms`), which has no "
+            "GVFs to replay; its decisions (64×64 frames, executed actions, rewards) are in the "
+            "run's demo/ directory, which `curio rooms` reads as [demo] files"
+        )
     groups = {k: tuple(v) for k, v in meta.get("feature_groups", {}).items()}
     need = ["signals", "action", "mu", "cycle"] + [f"x/{g}" for g in groups]
     missing = [k for k in need if k not in rec]

@@ -361,26 +361,48 @@ class Watchdog:
             self._thread.join(timeout=2.0)
 
 
-def make_step(agent_step: Callable, key, *, prepare: Callable | None = None) -> Callable:
-    """The loop's jitted step: `(state, obs, cycle) -> (state, command, info)`.
+def make_step(
+    agent_step: Callable,
+    key,
+    *,
+    prepare: Callable | None = None,
+    advance: Callable | None = None,
+) -> Callable:
+    """The loop's step: `(state, obs, cycle) -> (state, command, info)`, jitted.
 
     Args:
-      agent_step: `(state, obs, key) -> (state, command [left, right] m/s, info)`.
+      agent_step: `(state, obs, key) -> (state, command [left, right] m/s, info)`; with
+        `advance`, `(state, obs, key) -> (change, command, info)`.
       key: the run's PRNG key; cycle k's key is `jax.random.fold_in(key, k)`.
       prepare: optional `(state, cycle) -> state` applied first, inside the same jitted call
         (e.g. switching the surprise agent to its curious behaviour after some cycles).
+      advance: optional `(state, change) -> state`, called on the result outside the jitted
+        call: an agent whose step only reads most of its state (seed B's networks,
+        `curio.agents.rooms.RoomsAgent.cycle`) returns only what changed, since a jitted
+        call copies every array it returns.
 
     Returns:
-      The jitted function.
+      The jitted function (with `advance`, a function around it).
     """
     import jax
+
+    if prepare is not None and advance is not None:
+        raise ValueError("make_step takes prepare or advance, not both: advance drops prepare's")
 
     def step(state, obs, cycle):
         if prepare is not None:
             state = prepare(state, cycle)
         return agent_step(state, obs, jax.random.fold_in(key, cycle))
 
-    return jax.jit(step)
+    jitted = jax.jit(step)
+    if advance is None:
+        return jitted
+
+    def advanced(state, obs, cycle):
+        change, command, info = jitted(state, obs, cycle)
+        return advance(state, change), command, info
+
+    return advanced
 
 
 class Percentiles:

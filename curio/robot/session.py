@@ -315,14 +315,20 @@ def run(
         raise ValueError("--camera fake needs --port fake: the fake camera renders the fake's pen")
     if model not in ("create1", "create2"):
         raise ValueError(f"--model must be create1 or create2, got {model!r}")
-    if teleop and keys is None and not sys.stdin.isatty():
-        raise ValueError("--teleop reads keys from a terminal, and stdin is not one")
     if agent not in AGENTS:
         raise ValueError(f"--agent must be one of {', '.join(AGENTS)}, got {agent!r}")
     if teleop and agent != "surprise":
-        raise ValueError("--teleop drives from the keyboard: it takes no --agent")
+        raise ValueError(
+            f"--teleop drives from the keyboard instead of an agent: give --teleop or --agent "
+            f"{agent}, not both"
+        )
     if run_dir is not None and agent != "rooms":
-        raise ValueError("--run gives seed B's pre-trained networks: it needs --agent rooms")
+        raise ValueError(
+            "--run gives seed B's pre-trained networks: it needs --agent rooms (seed A's "
+            "surprise agent has none)"
+        )
+    if teleop and keys is None and not sys.stdin.isatty():
+        raise ValueError("--teleop reads keys from a terminal, and stdin is not one")
     config_path = pathlib.Path(config_path if config_path is not None else DEFAULT_CONFIGS[agent])
     config = load_config(config_path, agent)
     pretrained = None
@@ -489,13 +495,13 @@ def _run_prepared(
                 checkpointer=None, not_taken=agent.not_taken, trainer=teleop_shell.recorder(demo)
             )
         elif rooms:
-            from curio.agents.rooms import IMAGE_SHAPE, RoomsAgent
-            from curio.models.actions import ACTION_NAMES
+            from curio.agents.rooms import ACTION_NAMES, IMAGE_SHAPE, RoomsAgent
             from curio.robot.trainer import Learning, decision_recorder
 
             learner_config, nets = pretrained if pretrained is not None else (config.learner, None)
             agent = RoomsAgent(config.agent, learner_config, pretrained=nets)
-            step = make_step(agent.act, jax.random.fold_in(key, 1))
+            # a cycle returns only what it changed: the networks are not copied every 30 ms
+            step = make_step(agent.cycle, jax.random.fold_in(key, 1), advance=agent.advance)
             meta.update(
                 mode="rooms",
                 agent="rooms",
@@ -516,9 +522,14 @@ def _run_prepared(
                 lambda update: loop.post(update),
                 jax.random.fold_in(key, 2),
                 record=decision_recorder(demo),
+                err=err,
             )
             extra = dict(
-                checkpointer=ckpt, not_taken=jax.jit(agent.not_taken), trainer=learning.run
+                checkpointer=ckpt,
+                not_taken=jax.jit(agent.not_taken),
+                trainer=learning.run,
+                # the thread records decisions between updates: 30 s of cycles wait for it
+                trainer_queue=1024,
             )
         else:
             agent = SurpriseAgent(config.agent)
@@ -679,8 +690,15 @@ def _run_prepared(
         entered = handle.rooms_entered() if handle is not None else None
         metrics["rooms_entered"] = None if entered is None else len({r for _, r in entered})
         metrics["rooms"] = None if entered is None else [r for _, r in entered]
-        metrics["learner"] = learning.summary()
-        metrics["decisions"] = int(np.sum(logged.records.get("decision", np.zeros(0))))
+        metrics["learner"] = {**learning.summary(), "dropped": loop.summary.trainer_dropped}
+        decision = logged.records.get("decision", np.zeros(0)).astype(bool)
+        metrics["decisions"] = int(np.sum(decision))
+        # the agent's step each cycle, as `compute_ms`, split: the networks run at decisions
+        compute = logged.records.get("compute_ms", np.zeros(0))
+        metrics["act_ms"] = {
+            "decisions": _percentiles(compute[decision]),
+            "others": _percentiles(compute[~decision]),
+        }
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
     # every stop's trail, for finding where a long one spent its time: the faults (the fake's
     # and the agent's own), the agent's watchdog holds, the driver's stops, the port's outages
@@ -711,8 +729,11 @@ def _run_prepared(
     if rooms:
         lm = metrics["learner"]
         print(
-            f"curio robot: seed B's agent made {metrics['decisions']} decisions and "
-            f"{lm['updates']} updates (update p50 {_fmt(lm['update_ms']['p50'])} ms)"
+            f"curio robot: seed B's agent made {metrics['decisions']} decisions (step p99 "
+            f"{_fmt(metrics['act_ms']['decisions']['p99'])} ms at decisions, "
+            f"{_fmt(metrics['act_ms']['others']['p99'])} ms between) and "
+            f"{lm['updates']} updates (update p50 {_fmt(lm['update_ms']['p50'])} ms, max "
+            f"{_fmt(lm['update_ms']['max'])} ms)"
             + (f"; the learner stopped: {lm['error']}" if lm["error"] else "")
             + (
                 f"; rooms entered: {metrics['rooms_entered']} of 6 {metrics['rooms']}"
@@ -847,6 +868,16 @@ def _log_lost(logged, writer) -> dict:
         "skipped_chunks": len(logged.skipped_chunks),
         "gaps": [] if report is None else [list(g) for g in report.gaps],
     }
+
+
+def _percentiles(values) -> dict:
+    import numpy as np
+
+    if not len(values):
+        return {"p50": None, "p99": None, "max": None}
+    v = np.asarray(values, np.float64)
+    p50, p99 = (float(x) for x in np.percentile(v, [50, 99]))
+    return {"p50": p50, "p99": p99, "max": float(v.max())}
 
 
 def _fmt(value) -> str:

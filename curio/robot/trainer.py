@@ -1,12 +1,16 @@
 """Network training beside the 30 ms loop, for an agent that learns off the cycle (seed B's).
 
-`learner(agent, current, post, key)` is a `Loop(trainer=...)`: on its own thread it waits for
+`Learning(agent, current, post, key).run` is a `Loop(trainer=...)`: on its own thread it waits for
 the loop's cycles, and whenever the agent says an update is due (`agent.ready(state, updates)`)
 it takes the loop's newest state, runs one jitted `agent.learn` on a minibatch of the agent's
 on-line replay (`agent.sample`), and posts `agent.swap` of the new networks, which the loop
 applies between two cycles. The thread never holds a cycle up: JAX runs the update with the GIL
 released, the loop only swaps references, and the update's programs are compiled before the
 loop starts (`Learning.warm`), so no trace or compile runs while the wheels are driven.
+
+An exception in the thread ends it and is reported at once (on `err`, and in `summary()`); the
+loop goes on acting with the networks it has, and its watchdog, the driver's latch and the
+shutdown's stop are the loop's and the driver's, which the thread never touches.
 
 The shell knows nothing of how the agent learns: `ready`, `sample`, `learn` and `swap` are the
 agent's (`curio.agents.rooms.RoomsAgent`). Only NumPy and the standard library are imported at
@@ -35,7 +39,8 @@ class Learning:
       post: `(update) -> None`, the loop's `post`: `update(state) -> state` between cycles.
       key: the updates' PRNG key; update u draws from `fold_in(key, u)`.
       record: optional `(item) -> None` called with every item of the loop's queue first
-        (`(cycle, obs, command, info)`, e.g. `curio.robot.teleop.recorder`'s).
+        (`(cycle, obs, command, info)`, e.g. `decision_recorder`'s).
+      err: where the thread's end on an exception is reported (default sys.stderr).
 
     Attributes:
       updates: updates done.
@@ -44,11 +49,14 @@ class Learning:
       error: the exception that ended the thread, as text, or None.
     """
 
-    def __init__(self, agent, current: Callable[[], Any], post: Callable, key, *, record=None):
+    def __init__(
+        self, agent, current: Callable[[], Any], post: Callable, key, *, record=None, err=None
+    ):
         import jax
 
         self.agent, self.current, self.post, self.key = agent, current, post, key
         self.record = record
+        self.err = err
         self._learn = jax.jit(agent.learn)
         self._sample = jax.jit(agent.sample)
         self._mine = None  # the networks and optimiser states this thread learned last
@@ -86,7 +94,11 @@ class Learning:
         return True
 
     def run(self, items: queue.Queue) -> None:
-        """The thread: record the loop's items, update when due, until the loop puts None."""
+        """The thread: record the loop's items, update when due, until the loop puts None.
+
+        An exception in an update ends the updates (reported on `err`) and the recording goes
+        on; one in the recording ends the thread.
+        """
         try:
             while True:
                 batch = [items.get()]
@@ -101,9 +113,23 @@ class Learning:
                             self.record(item)
                 if batch[-1] is None:
                     return
-                self.step()
-        except Exception as err:  # the loop goes on with the networks it has; the run says so
-            self.error = f"{type(err).__name__}: {err}"
+                if self.error is None:
+                    try:
+                        self.step()
+                    except Exception as exc:
+                        self._failed(exc, "its updates stopped")
+        except Exception as exc:  # the loop goes on with the networks it has; the run says so
+            self._failed(exc, "it stopped")
+
+    def _failed(self, exc: Exception, what: str) -> None:
+        import sys
+
+        self.error = f"{type(exc).__name__}: {exc}"
+        print(
+            f"\ncurio robot: the learner thread failed after {self.updates} updates ({what}): "
+            f"{self.error}; the agent goes on acting with the networks it has",
+            file=self.err if self.err is not None else sys.stderr,
+        )
 
     def summary(self) -> dict[str, Any]:
         """For `metrics.json`: updates, their time (p50, p99, max ms) and the last losses."""

@@ -27,7 +27,13 @@ def test_arguments_are_checked_before_anything_starts(tmp_path, capsys):
     )
     assert session.DEFAULT_CONFIGS["surprise"] == session.DEFAULT_CONFIG
     assert parse(["robot", "--port", "fake", "--faults", "stall,drop"]).faults == ["stall", "drop"]
-    for bad in (["--faults", "fire"], ["--duration", "-1"], ["--model", "roomba"]):
+    assert parse(["robot", "--port", "fake", "--agent", "rooms"]).agent == "rooms"
+    for bad in (
+        ["--faults", "fire"],
+        ["--duration", "-1"],
+        ["--model", "roomba"],
+        ["--agent", "seedc"],
+    ):
         with pytest.raises(SystemExit):
             parse(["robot", "--port", "fake", *bad])
     assert "unknown fault kind(s) ['fire']" in capsys.readouterr().err
@@ -36,6 +42,12 @@ def test_arguments_are_checked_before_anything_starts(tmp_path, capsys):
         (["--port", "/dev/null", "--faults", "stall"], "--faults needs --port fake"),
         (["--port", "/dev/null", "--camera", "fake"], "--camera fake needs --port fake"),
         (["--port", "fake", "--config", str(tmp_path / "no.toml")], "cannot read the config"),
+        (["--port", "fake", "--teleop", "--agent", "rooms"], "give --teleop or --agent rooms"),
+        (["--port", "fake", "--run", str(tmp_path)], "--run gives seed B's pre-trained networks"),
+        (
+            ["--port", "fake", "--agent", "rooms", "--run", str(tmp_path)],
+            "not a `curio rooms` run directory (it needs config.toml and checkpoints/0",
+        ),
     ]:
         code = curio_cli.main(["robot", *argv, "--out", str(out)])
         assert code == 2 and message in capsys.readouterr().err

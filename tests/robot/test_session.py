@@ -212,6 +212,97 @@ def test_a_wheel_drop_holds_the_wheels_until_the_operator_acknowledges(tmp_path)
     assert (records["sensors/oi_mode"][after] == 2).any()
 
 
+def _rooms_run(path):
+    """A `curio rooms` run directory as `curio rooms` writes it: config.toml, and checkpoints step
+    0 with the pre-trained networks (small ones here, drawn, not trained)."""
+    import jax
+
+    from curio.agents.checkpoint import Checkpointer
+    from curio.agents.rooms import RoomsAgent, RoomsAgentConfig
+    from curio.models.learner import LearnerConfig
+
+    path.mkdir()
+    (path / "config.toml").write_text(
+        "seed = 3\n[world]\nspeed_step = 0.05\nmax_speed = 0.5\n"
+        '[learner]\ncode_size = 8\nmembers = 1\nreward = "error"\n'
+    )
+    agent = RoomsAgent(RoomsAgentConfig(), LearnerConfig(code_size=8, members=1))
+    state = agent.init(jax.random.PRNGKey(3), {"image": np.zeros((64, 64, 1), np.uint8)})
+    with Checkpointer(path / "checkpoints", max_to_keep=None) as ckpt:
+        ckpt.save(0, {"model": state.learner.model, "q": state.learner.q})
+    return agent, state
+
+
+def test_seed_bs_agent_drives_the_fake_create_in_the_rooms_and_learns_beside_the_loop(tmp_path):
+    agent, pretrained = _rooms_run(tmp_path / "rooms")
+    config = tmp_path / "robot_rooms.toml"
+    # the shipped config with a replay that fills and updates that come within a few seconds
+    config.write_text(
+        (ROOT / "configs" / "robot_rooms.toml")
+        .read_text()
+        .replace("decisions_per_update = 20", "decisions_per_update = 2")
+        .replace("min_memories = 32", "min_memories = 2")
+        .replace("batch = 32 ", "batch = 4 ")
+    )
+    out = tmp_path / "run"
+    duration = os.environ.get("CURIO_ROBOT_ROOMS_E2E_S", "5")
+    command = [sys.executable, "-m", "curio.cli", "robot", "--port", "fake", "--agent", "rooms"]
+    command += ["--run", str(tmp_path / "rooms"), "--config", str(config)]
+    command += ["--duration", duration, "--out", str(out), "--quiet"]
+    proc = subprocess.run(command, capture_output=True, text=True, cwd=ROOT, timeout=400)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    assert "seed B's agent with the networks pre-trained in" in proc.stderr
+    assert "rooms entered:" in proc.stderr
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert tuple(metrics)[: len(session.METRIC_KEYS)] == session.METRIC_KEYS
+    assert metrics["cycles"] > 0 and metrics["log_records"] == metrics["cycles"]
+    assert metrics["learner"]["error"] is None
+    assert isinstance(metrics["rooms_entered"], int)
+    assert metrics["rooms_entered"] == len(set(metrics["rooms"])) <= 6
+    for part in ("decisions", "others"):
+        assert set(metrics["act_ms"][part]) == {"p50", "p99", "max"}
+
+    from curio import log
+    from curio.experiments.rooms import load_demonstrations
+
+    got = log.read(out / "log")
+    r = got.records
+    assert got.meta["agent"] == "rooms" and got.meta["run"] == str(tmp_path / "rooms")
+    decision = r["decision"].astype(bool)
+    assert metrics["decisions"] == decision.sum() > 0
+    assert np.all(np.diff(np.flatnonzero(decision)) >= 4)  # a decision every 4 cycles
+    # the commands are the agent's speeds: on the action grid, kept between decisions
+    sent = r["command"][~r["stopped"]]
+    np.testing.assert_allclose(sent, np.round(sent / 0.05) * 0.05, atol=1e-6)
+    # every decision went to demo/: its 64×64 grey frame, the speeds before it, the action
+    # chosen, and the executed action and reward of the transition that ended there
+    demo = log.read(out / "demo").records
+    assert metrics["learner"]["dropped"] == 0 and len(demo["decision"]) == decision.sum()
+    np.testing.assert_array_equal(demo["cycle"], r["cycle"][decision])
+    assert demo["image"].shape[1:] == (64, 64, 1) and demo["image"].dtype == np.uint8
+    np.testing.assert_array_equal(demo["learned_action"], r["learned_action"][decision])
+    np.testing.assert_array_equal(demo["reward"], r["reward"][decision])
+    # the first decision chose by the pre-trained Q-network of the --run (ε-greedy's greedy
+    # draw aside): its Q values are that network's on the first frame, at rest
+    q = agent.learner.q_values(pretrained.learner.q, demo["image"][:1], np.zeros((1, 2)))
+    np.testing.assert_allclose(r["q"][decision][0], np.asarray(q)[0], rtol=1e-4, atol=1e-5)
+    # a held transition is learned as what the wheels did, or skipped; `curio rooms` reads
+    # demo/ with those executed actions as [demo] files
+    learned = demo["learned_action"][1:]
+    if (learned >= 0).any():
+        batch = load_demonstrations(out / "demo")
+        np.testing.assert_array_equal(batch.action, learned[learned >= 0])
+    # `curio replay` says what such a log is instead of failing on its missing GVFs
+    replayed = subprocess.run(
+        [sys.executable, "-m", "curio.cli", "replay", str(out / "log")],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=120,
+    )
+    assert replayed.returncode == 2 and "a log of seed B's agent" in replayed.stderr
+
+
 class _Terminal:
     def __init__(self, tty):
         self.tty, self.text = tty, ""

@@ -404,7 +404,10 @@ def load_demonstrations(
     `path` is either a directory `curio robot --teleop` recorded on the robot (`OUT/demo`; see
     `curio.robot.teleop`) or a `.npz` file. From a robot recording, decisions t and t + 1 make
     a transition when a key chose the action at t, the speeds at t + 1 are what that action
-    gives, and the watchdog did not hold the wheels in between.
+    gives, and the watchdog did not hold the wheels in between. The `OUT/demo` of seed B's
+    agent on the robot (`curio robot --agent rooms`) is read the same way, each transition
+    with the action the wheels executed (its `learned_action`, which a hold's stop can make
+    another than the one chosen).
 
     The file is a NumPy `.npz` holding `images`, uint8 [T, 64, 64, 1] (the grey camera frame at
     each decision), and `actions`, integers in 0..3 [T] (the action the operator took at that
@@ -476,17 +479,25 @@ def _demonstrations_from_robot(path: pathlib.Path, *, speed_step: float, max_spe
     if r["image"].shape[1:] != IMAGE_SHAPE or r["image"].dtype != np.uint8:
         raise ValueError(f"{path}: frames must be uint8 [64, 64, 1], got {r['image'].shape[1:]}")
     action, speeds = r["action"].astype(np.int32), r["speeds"].astype(np.float32)
-    after = np.asarray(
-        act.apply_action(
-            jnp.asarray(speeds), jnp.maximum(action, 0), step=speed_step, max_speed=max_speed
+    consecutive = np.diff(r["decision"]) == 1  # no decision lost in between
+    if "learned_action" in r:
+        # seed B's agent on the robot (`curio robot --agent rooms`): decision t + 1 records the
+        # action the wheels executed from t (after a hold, the one that gave their speeds; −1
+        # where none did or the port was down), as the agent learned it
+        action = np.append(r["learned_action"][1:].astype(np.int32), -1)
+        keep = (action[:-1] >= 0) & consecutive
+    else:
+        after = np.asarray(
+            act.apply_action(
+                jnp.asarray(speeds), jnp.maximum(action, 0), step=speed_step, max_speed=max_speed
+            )
         )
-    )
-    keep = (
-        (action[:-1] >= 0)
-        & (np.diff(r["decision"]) == 1)  # no decision lost in between
-        & ~r["held"][1:].astype(bool)
-        & np.all(np.abs(after[:-1] - speeds[1:]) < 1e-4, axis=-1)
-    )
+        keep = (
+            (action[:-1] >= 0)
+            & consecutive
+            & ~r["held"][1:].astype(bool)
+            & np.all(np.abs(after[:-1] - speeds[1:]) < 1e-4, axis=-1)
+        )
     t = np.flatnonzero(keep)
     if not len(t):
         raise ValueError(

@@ -1,0 +1,136 @@
+"""The learner thread beside the 30 ms loop (`curio.robot.trainer.Learning`): it updates when the
+agent says one is due, posts the new parameters, and the loop swaps them in between cycles; an
+exception in it is reported and stops neither the loop nor the wheels' stop."""
+
+from __future__ import annotations
+
+import io
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from curio import log
+from curio.robot.loop import make_step
+from curio.robot.trainer import Learning
+from tests.robot.test_loop import make_loop
+
+
+class State(NamedTuple):
+    count: jax.Array  # cycles so far
+    params: jax.Array  # the "networks": updates swapped in so far
+
+
+class Info(NamedTuple):
+    z: jax.Array
+    params: jax.Array
+    count: jax.Array
+
+
+class TrainInfo(NamedTuple):
+    loss: jax.Array
+
+
+def act(state, obs, key):
+    state = state._replace(count=state.count + 1)
+    info = Info(z=jnp.zeros(2), params=state.params, count=state.count)
+    return state, jnp.array([0.1, 0.2], jnp.float32), info
+
+
+class Agent:
+    """A stand-in for `RoomsAgent`'s off-cycle half: an update every 4 cycles, params + 1."""
+
+    every = 4
+
+    def __init__(self, fail=False):
+        self.fail = fail
+
+    def ready(self, state, updates):
+        return int(state.count) >= (updates + 1) * self.every
+
+    def sample(self, state, key):
+        return state.count
+
+    def learn(self, state, batch, key):
+        if self.fail:
+            raise RuntimeError("the update broke")
+        return state._replace(params=state.params + 1), TrainInfo(loss=batch * 1.0)
+
+    def swap(self, state, learned):
+        return state._replace(params=learned.params)
+
+
+def _loop(tmp_path, agent, **kw):
+    box = {}
+    learning = Learning(
+        agent,
+        lambda: box["loop"].state,
+        lambda update: box["loop"].post(update),
+        jax.random.key(0),
+        **kw,
+    )
+    step = make_step(act, jax.random.key(1))
+    loop, link, _rec, calls = make_loop(tmp_path, step=step, trainer=learning.run)
+    box["loop"] = loop
+    loop.state = State(count=jnp.int32(0), params=jnp.float32(0.0))
+    if not agent.fail:
+        learning.warm(loop.state)  # as the session does: nothing compiles while driving
+    return loop, learning, link, calls
+
+
+def _run_until(loop, done, most_s=30.0):
+    """Run the loop until `done()` (checked from a thread) or `most_s` s."""
+    import threading
+    import time
+
+    def watch():
+        end = time.monotonic() + most_s
+        while not done() and time.monotonic() < end:
+            time.sleep(0.01)
+        loop.request_stop()
+
+    threading.Thread(target=watch, daemon=True).start()
+    return loop.run(install_signals=False)
+
+
+def test_updates_are_posted_and_swapped_in_between_cycles(tmp_path):
+    seen = []
+    loop, learning, _link, _calls = _loop(tmp_path, Agent(), record=lambda i: seen.append(i[0]))
+    summary = _run_until(loop, lambda: learning.updates >= 3 and loop.cycle > 20)
+    assert summary.reason == "stop" and learning.error is None
+    assert seen == list(range(summary.cycles))  # every item recorded, in order
+    assert learning.updates >= 3
+    r = log.read(tmp_path / "log").records
+    params, count = r["params"], r["count"]
+    # each update learned from the loop's state with the previous update's params: 1, 2, 3 ...
+    assert np.all(np.diff(params) >= 0) and set(np.unique(params)) <= set(range(100))
+    assert params[0] == 0 and params[-1] >= learning.updates - 1 >= 1
+    # an update is due once `every` cycles more have passed, so it reaches the state only after
+    first = np.flatnonzero(params >= 1)[0]
+    assert count[first] > Agent.every
+    assert learning.summary()["updates"] == learning.updates
+    assert float(learning.last.loss) >= Agent.every  # it learned from a state of its time
+    assert learning.summary()["update_ms"]["p50"] is not None
+
+
+def test_an_exception_in_the_update_is_reported_and_the_loop_and_stops_go_on(tmp_path):
+    err, seen = io.StringIO(), []
+    loop, learning, link, calls = _loop(
+        tmp_path, Agent(fail=True), err=err, record=lambda i: seen.append(i[0])
+    )
+    summary = _run_until(loop, lambda: learning.error is not None and loop.cycle > 20)
+    assert summary.reason == "stop"  # the loop ran on until it was told to stop
+    assert learning.error == "RuntimeError: the update broke" and learning.updates == 0
+    assert "the learner thread failed after 0 updates" in err.getvalue()
+    assert "the update broke" in err.getvalue()
+    assert learning.summary()["error"] == learning.error
+    # the loop drove on with what it had after the failure, and the recording went on
+    r = log.read(tmp_path / "log").records
+    assert np.all(r["params"] == 0) and len(r["count"]) == summary.cycles
+    assert seen == list(range(summary.cycles))
+    driven = [t for t, left, right in link.drives if np.allclose([left, right], [0.1, 0.2])]
+    assert len(driven) >= summary.cycles - 2  # every cycle's command went out
+    assert driven[-1] > loop.watchdog.stops[0][0] - 1.0 and not r["stopped"][-3:].any()
+    # and the shutdown stopped the wheels first, as it does without a trainer
+    assert calls.index("stop") < calls.index("flush")
