@@ -49,6 +49,7 @@ __all__ = [
     "RoomsState",
     "load_pretrained",
     "rooms_config",
+    "run_fov",
 ]
 
 IMAGE_SHAPE = (64, 64, 1)  # seed B's input: 64×64 grey
@@ -163,6 +164,31 @@ def load_pretrained(run: str | pathlib.Path) -> tuple[LearnerConfig, dict[str, A
     with Checkpointer(ckpt_dir, max_to_keep=None) as ckpt:
         nets = ckpt.restore(0, like={"model": like.model, "q": like.q})
     return config, nets
+
+
+def run_fov(run: str | pathlib.Path) -> float | None:
+    """The camera's horizontal field of view (rad) a `curio rooms` run's networks were trained
+    with (`[world] fov` of `RUN/config.toml`), or None where the run leaves it at the world's
+    default. The fake Create's rooms camera takes it, so pre-trained networks see the view they
+    learned from; on a real Create it is the webcam's own, and should match.
+
+    Raises:
+      ValueError: the run's config cannot be read, or its fov is not a number in (0, π).
+    """
+    import math
+    import tomllib
+
+    config_file = pathlib.Path(run) / "config.toml"
+    try:
+        data = tomllib.loads(config_file.read_text())
+    except (OSError, tomllib.TOMLDecodeError) as err:
+        raise ValueError(f"{config_file}: cannot read the config: {err}") from err
+    fov = data.get("world", {}).get("fov")
+    if fov is None:
+        return None
+    if isinstance(fov, bool) or not isinstance(fov, (int, float)) or not 0 < fov < math.pi:
+        raise ValueError(f"{config_file}: [world] fov must be a number in (0, π) rad, got {fov!r}")
+    return float(fov)
 
 
 class RoomsState(NamedTuple):

@@ -331,11 +331,13 @@ def run(
         raise ValueError("--teleop reads keys from a terminal, and stdin is not one")
     config_path = pathlib.Path(config_path if config_path is not None else DEFAULT_CONFIGS[agent])
     config = load_config(config_path, agent)
-    pretrained = None
+    pretrained = fake_fov = None
     if run_dir is not None:
         from curio.agents import rooms
 
         pretrained = rooms.load_pretrained(run_dir)
+        # the fake's rooms camera sees as the run's networks learned to (else the world's 60°)
+        fake_fov = rooms.run_fov(run_dir)
     config_text = config_path.read_text()
     _prepare_out(out, overwrite)
     try:
@@ -356,6 +358,7 @@ def run(
             agent_name=agent,
             run_dir=run_dir,
             pretrained=pretrained,
+            fake_fov=fake_fov,
         )
     except BaseException:
         if not (out / "metrics.json").exists():
@@ -396,6 +399,7 @@ def _run_prepared(
     agent_name="surprise",
     run_dir=None,
     pretrained=None,
+    fake_fov=None,
 ) -> int:
     import json
     import time
@@ -444,8 +448,9 @@ def _run_prepared(
                 record_dir=out / "fake",
                 # just below the driver: it stands in for the Create's own processor
                 priority=(max(rc.driver_rt_priority - 1, 0), rc.driver_nice),
-                # seed B's agent drives in seed B's world
+                # seed B's agent drives in seed B's world, seen as its networks learned it
                 world="rooms" if rooms else "pen",
+                fov=fake_fov,
             )
             port = handle.port
         size = (rc.image_height, rc.image_width)

@@ -11,7 +11,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from curio.agents.rooms import RoomsAgent, RoomsAgentConfig, load_pretrained, rooms_config
+from curio.agents.rooms import (
+    RoomsAgent,
+    RoomsAgentConfig,
+    load_pretrained,
+    rooms_config,
+    run_fov,
+)
 from curio.models import actions, networks, replay
 from curio.models.learner import LearnerConfig
 
@@ -169,3 +175,17 @@ def test_a_frame_of_another_shape_is_refused_with_what_is_needed(start):
     with pytest.raises(ValueError, match=r"64×64 grey frames.*got \[120, 160, 3\]"):
         AGENT.act(start, {"image": np.zeros((120, 160, 3), np.uint8)}, jax.random.key(0))
     _ = replay  # the ring's layout is `curio.models.replay`'s
+
+
+def test_the_runs_field_of_view_is_read_and_checked(tmp_path):
+    # the fake Create's rooms camera takes it, so pre-trained networks see what they learned from
+    (tmp_path / "config.toml").write_text("[world]\nfov = 2.094\n")
+    assert run_fov(tmp_path) == pytest.approx(2.094)
+    (tmp_path / "config.toml").write_text("[world]\ndt = 0.03\n")
+    assert run_fov(tmp_path) is None
+    for bad in ("4.0", "0", "true", '"wide"'):
+        (tmp_path / "config.toml").write_text(f"[world]\nfov = {bad}\n")
+        with pytest.raises(ValueError, match=r"\[world\] fov must be a number in \(0, π\)"):
+            run_fov(tmp_path)
+    with pytest.raises(ValueError, match="cannot read the config"):
+        run_fov(tmp_path / "missing")
