@@ -487,10 +487,12 @@ class _Fake:
 
         import jax
         import jax.numpy as jnp
-        from brax.envs.base import State
 
+        # curio.envs first: it imports brax with MJX's two "Failed to import warp" lines dropped
         from curio import envs
         from curio.envs import camera as cam
+
+        State = envs.world.State  # brax's `State`, as the worlds use it
 
         self.model = oi.MODELS[config["model"]]
         self.emit = emit
