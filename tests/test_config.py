@@ -16,7 +16,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 def test_the_shipped_configs_are_in_the_package_and_configs_links_to_them():
     assert SHIPPED == ROOT / "curio" / "configs"
-    assert shipped_configs() == ["curious_rooms", "robot_create", "surprise_pen"]
+    assert shipped_configs() == ["curious_rooms", "robot_create", "robot_rooms", "surprise_pen"]
     assert (ROOT / "configs").resolve() == SHIPPED  # configs/NAME.toml in the repository
 
 
@@ -40,7 +40,9 @@ def test_an_existing_file_wins_over_a_shipped_name(tmp_path, monkeypatch):
 @pytest.mark.parametrize("text", ["surprise", "other/surprise_pen.toml", "surprise_pen.json"])
 def test_an_unknown_config_lists_the_shipped_ones(text, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    with pytest.raises(ValueError, match="shipped: curious_rooms, robot_create, surprise_pen"):
+    with pytest.raises(
+        ValueError, match="shipped: curious_rooms, robot_create, robot_rooms, surprise_pen"
+    ):
         find_config(text)
 
 

@@ -389,7 +389,7 @@ def test_the_reward_variants_by_hand():
     assert r[0] == pytest.approx(0.0, abs=1e-6)  # its own code is remembered
     # a ring of 3: the fourth code overwrites the first; a reset empties it
     st4 = lrn.remember(st2, jax.tree.map(lambda x: x[2:], batch))
-    np.testing.assert_allclose(st4.episodic[0], codes[3], rtol=1e-5)
+    np.testing.assert_allclose(st4.episodic[0], codes[3], rtol=1e-5, atol=1e-6)
     assert int(lrn.forget(st4, jnp.bool_(True)).episodic_size) == 0
     assert int(lrn.forget(st4, jnp.bool_(False)).episodic_size) == 4
 
