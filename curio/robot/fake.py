@@ -369,7 +369,7 @@ def spawn(
     import sys
     from multiprocessing import shared_memory
 
-    oi_model = oi._model(model)
+    oi_model = oi.model_of(model)
     if world not in WORLDS:
         raise ValueError(f"world must be one of {WORLDS}, got {world!r}")
     faults = list(faults)

@@ -58,6 +58,7 @@ __all__ = [
     "encode_frame",
     "frame_bytes",
     "full",
+    "model_of",
     "observation",
     "out_of_range",
     "packet",
@@ -290,7 +291,7 @@ def out_of_range(values: Mapping[int, int], model: Model | str) -> list[tuple[in
       >>> out_of_range({35: 9, 41: 200}, "create2")
       [(35, 9, (0, 3))]
     """
-    table = VALID_RANGES[_model(model).name]
+    table = VALID_RANGES[model_of(model).name]
     bad = []
     for i, v in values.items():
         r = table.get(i)
@@ -343,7 +344,12 @@ MODELS: dict[str, Model] = {
 }
 
 
-def _model(model: Model | str) -> Model:
+def model_of(model: Model | str) -> Model:
+    """The `Model` named `model` ("create1", "create2"), or `model` itself if it is one.
+
+    Raises:
+      ValueError: an unknown name, with the names allowed.
+    """
     if isinstance(model, Model):
         return model
     if model not in MODELS:
@@ -358,9 +364,9 @@ def packet(id_: int, model: Model | str | None = None) -> Packet:
       ValueError: no such single packet (group packets 0–6 and 100–107 are not in the table), or
         `model` has none with that id.
     """
-    table = PACKETS if model is None else _BY_MODEL[_model(model).name]
+    table = PACKETS if model is None else _BY_MODEL[model_of(model).name]
     if isinstance(id_, bool) or not isinstance(id_, numbers.Integral) or int(id_) not in table:
-        where = "either model" if model is None else f"the {_model(model).name}"
+        where = "either model" if model is None else f"the {model_of(model).name}"
         raise ValueError(
             f"no sensor packet {id_!r} on {where}; single packets are "
             f"{min(table)}..{max(table)} (group packets are not supported)"
@@ -409,7 +415,7 @@ def stop(model: Model | str | None = None) -> bytes:
     Raises:
       ValueError: `model` is the Create 1.
     """
-    if model is not None and _model(model).name == "create1":
+    if model is not None and model_of(model).name == "create1":
         raise ValueError("Stop (173) exists on the Create 2 only; the Create 1's OI has none")
     return bytes([STOP])
 
@@ -549,7 +555,7 @@ def command_length(model: Model | str, data: bytes) -> int | None:
     """
     if not data:
         return None
-    table = _DATA_BYTES[_model(model).name]
+    table = _DATA_BYTES[model_of(model).name]
     op = data[0]
     if op not in table:
         return 0
@@ -829,7 +835,7 @@ def observation(values: Mapping[int, int], model: Model | str) -> dict[str, np.n
     Raises:
       ValueError: a packet the observation needs is missing.
     """
-    _model(model)
+    model_of(model)
     _require(values, _OBSERVATION_IDS, "observation")
     bits = values[7]
     return {
