@@ -437,3 +437,10 @@ def test_a_frame_whose_checksum_passes_by_chance_is_caught_by_the_documented_ran
     # what the ranges cannot catch: a change in a packet whose every value is valid (distance,
     # angle, current, the encoders, a voltage's low byte ...); they catch most of the rest
     assert caught / passed > 0.3, (caught, passed)  # 11 of the 29 that passed, with seed 0
+
+
+def test_a_model_is_found_by_name_and_an_unknown_one_is_refused():
+    assert oi.model_of("create2") is oi.MODELS["create2"]
+    assert oi.model_of(oi.MODELS["create1"]) is oi.MODELS["create1"]
+    with pytest.raises(ValueError, match=r"unknown Create model 'roomba'; allowed: \['create1'"):
+        oi.model_of("roomba")
