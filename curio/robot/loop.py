@@ -119,6 +119,7 @@ SAFETY_HOLDS = ("cliff", "wheel_drop", "passive_drop")
 # comes within STOP_LIMIT_S (the products watchdog_cycles·period and overrun_limit·period are
 # checked too, by `check_stop_limits`), and the defaults within about 100 ms.
 STOP_LIMIT_S = 0.5  # the longest any fault may drive on before its stop is sent: far under 1 s
+TRAINER_END_S = 60.0  # at the end, how long the loop waits for a trainer thread inside an update
 ROBOT_RANGES: dict[str, tuple] = {
     "period": (0.005, 0.1),
     "watchdog_cycles": (1, 10),
@@ -931,12 +932,23 @@ class Loop:
             except Exception as err:
                 print(f"curio robot: could not {what}: {err!r}", file=self.err)
         self.watchdog.close()
-        if self._trainer_thread is not None:
-            try:  # the end, for a trainer that waits on the queue
-                self._trainer_queue.put(None, timeout=1.0)
+        if self._trainer_thread is not None and self._trainer_thread.is_alive():
+            # The wheels are stopped by now. The trainer may be inside an update (hundreds of ms,
+            # seconds on a loaded machine) with the queue full: wait for it to take the items
+            # and the end, since a thread still running XLA when the interpreter exits aborts
+            # the process (SIGABRT, "FATAL: exception not rethrown").
+            deadline = time.monotonic() + TRAINER_END_S
+            try:
+                self._trainer_queue.put(None, timeout=TRAINER_END_S)
             except queue.Full:
                 pass
-            self._trainer_thread.join(timeout=5.0)
+            self._trainer_thread.join(timeout=max(deadline - time.monotonic(), 0.0))
+            if self._trainer_thread.is_alive():
+                print(
+                    f"curio robot: the learner thread did not end within {TRAINER_END_S:.0f} s "
+                    "of the stop; exiting without it",
+                    file=self.err,
+                )
 
     def _final_checkpoint(self) -> None:
         if self.checkpointer is None:
