@@ -7,6 +7,8 @@ key and what is allowed.
 
 The shipped config files live in `curio/configs/` (inside the package, so they travel in the
 wheel; the repository's `configs/` is a link to them); `find_config` finds one by name.
+`read_toml` and `parse_toml` are the one place a config file is read, so every reader refuses
+an unreadable file or bad TOML with the same message.
 """
 
 from __future__ import annotations
@@ -14,9 +16,18 @@ from __future__ import annotations
 import dataclasses
 import math
 import pathlib
+import tomllib
 from typing import Any
 
-__all__ = ["SHIPPED", "check_table", "check_value", "find_config", "shipped_configs"]
+__all__ = [
+    "SHIPPED",
+    "check_table",
+    "check_value",
+    "find_config",
+    "parse_toml",
+    "read_toml",
+    "shipped_configs",
+]
 
 SHIPPED = pathlib.Path(__file__).resolve().parent / "configs"
 
@@ -24,6 +35,32 @@ SHIPPED = pathlib.Path(__file__).resolve().parent / "configs"
 def shipped_configs() -> list[str]:
     """The names of the config files shipped with curio (`surprise_pen`, ...), sorted."""
     return sorted(p.stem for p in SHIPPED.glob("*.toml"))
+
+
+def parse_toml(text: str, path: str | pathlib.Path = "<config>") -> dict[str, Any]:
+    """The tables of a TOML text (a config file's, or a log's `config_text`).
+
+    Raises:
+      ValueError: "PATH: cannot read the config: ..." with the parser's line and column.
+    """
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise ValueError(f"{path}: cannot read the config: {err}") from err
+
+
+def read_toml(path: str | pathlib.Path) -> dict[str, Any]:
+    """The tables of the TOML file at `path` (`parse_toml` on its text).
+
+    Raises:
+      ValueError: "PATH: cannot read the config: ..." for a file that cannot be read (missing,
+        a directory, not UTF-8) or is not TOML.
+    """
+    try:
+        text = pathlib.Path(path).read_text()
+    except (OSError, UnicodeDecodeError) as err:
+        raise ValueError(f"{path}: cannot read the config: {err}") from err
+    return parse_toml(text, path)
 
 
 def find_config(name_or_path: str | pathlib.Path) -> pathlib.Path:

@@ -9,7 +9,7 @@ import sys
 import pytest
 
 from curio import cli
-from curio.config import SHIPPED, find_config, shipped_configs
+from curio.config import SHIPPED, find_config, parse_toml, read_toml, shipped_configs
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
@@ -18,6 +18,23 @@ def test_the_shipped_configs_are_in_the_package_and_configs_links_to_them():
     assert SHIPPED == ROOT / "curio" / "configs"
     assert shipped_configs() == ["curious_rooms", "robot_create", "robot_rooms", "surprise_pen"]
     assert (ROOT / "configs").resolve() == SHIPPED  # configs/NAME.toml in the repository
+
+
+def test_every_reader_refuses_a_file_it_cannot_read_with_the_same_message(tmp_path):
+    assert read_toml(SHIPPED / "surprise_pen.toml")["agent"]  # a shipped file reads
+    assert parse_toml("[a]\nb = 1\n") == {"a": {"b": 1}}
+    (tmp_path / "bad.toml").write_text("[agent\n")
+    (tmp_path / "latin1.toml").write_bytes(b"# caf\xe9\n")
+    for path in (
+        tmp_path / "bad.toml",
+        tmp_path / "missing.toml",
+        tmp_path,
+        tmp_path / "latin1.toml",
+    ):
+        with pytest.raises(ValueError, match=rf"^{path}: cannot read the config: "):
+            read_toml(path)
+    with pytest.raises(ValueError, match=r"^log\.meta: cannot read the config: .*line 1"):
+        parse_toml("[agent\n", "log.meta")
 
 
 @pytest.mark.parametrize("text", ["surprise_pen", "surprise_pen.toml", "configs/surprise_pen.toml"])

@@ -42,6 +42,7 @@ __all__ = [
     "ACTION_NAMES",
     "IMAGE_SHAPE",
     "RANGES",
+    "Pretrained",
     "RoomsAgent",
     "RoomsAgentConfig",
     "RoomsChange",
@@ -100,23 +101,18 @@ RANGES: dict[str, tuple] = {
 
 
 def rooms_config(
-    text: str, path: str | pathlib.Path = "<config>"
+    text: str | dict[str, Any], path: str | pathlib.Path = "<config>"
 ) -> tuple[RoomsAgentConfig, LearnerConfig]:
     """The `[agent]` and `[learner]` tables of a TOML text (`configs/robot_rooms.toml`, or a
-    robot log's `config_text`), checked against `RANGES` and `curio.models.learner.RANGES`;
-    the file's other tables are not read.
+    robot log's `config_text`), or of its tables already read, checked against `RANGES` and
+    `curio.models.learner.RANGES`; the file's other tables are not read.
 
     Raises:
       ValueError: naming `path`, the key and what is allowed.
     """
-    import tomllib
+    from curio.config import check_table, parse_toml
 
-    from curio.config import check_table
-
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise ValueError(f"{path}: cannot read the config: {err}") from err
+    data = parse_toml(text, path) if isinstance(text, str) else text
     agent = RoomsAgentConfig(
         **check_table(path, "agent", RoomsAgentConfig, data.get("agent", {}), RANGES)
     )
@@ -128,22 +124,35 @@ def rooms_config(
     return agent, learner_config(data.get("learner", {}), path)
 
 
-def load_pretrained(run: str | pathlib.Path) -> tuple[LearnerConfig, dict[str, Any]]:
-    """The pre-trained networks of a `curio rooms` run directory, and the learner they fit.
+class Pretrained(NamedTuple):
+    """What `load_pretrained` finds in a `curio rooms` run directory.
 
-    Reads `RUN/config.toml`'s `[learner]` (with `[world]`'s speed step and limit, as the run
-    used them) and `RUN/checkpoints` step 0 (`{"model", "q"}`: the curiosity module after
-    pre-training and the Q-network after imitation).
+    Attributes:
+      learner: the LearnerConfig the networks fit (the run's `[learner]`, with its world's
+        speed step and limit).
+      nets: {"model": nnx.State, "q": nnx.State}: the curiosity module after pre-training and
+        the Q-network after imitation, for `RoomsAgent(..., pretrained=nets)`.
+      fov: the camera's horizontal field of view (rad) the networks were trained with (`[world]
+        fov`), or None where the run left it at the world's default. The fake Create's rooms
+        camera takes it, so the networks see the view they learned from; on a real Create it is
+        the webcam's own, and should match.
+    """
 
-    Returns:
-      (LearnerConfig, {"model": nnx.State, "q": nnx.State}).
+    learner: LearnerConfig
+    nets: dict[str, Any]
+    fov: float | None
+
+
+def load_pretrained(run: str | pathlib.Path) -> Pretrained:
+    """The pre-trained networks of a `curio rooms` run directory, the learner they fit and the
+    field of view they saw, from one read of `RUN/config.toml` and `RUN/checkpoints` step 0.
 
     Raises:
-      ValueError: no such run, no step 0, or networks that do not fit its `[learner]`.
+      ValueError: no such run, no step 0, a config that cannot be read or whose `[world] fov`
+        is not a number in (0, π), or networks that do not fit its `[learner]`.
     """
-    import tomllib
-
     from curio.agents.checkpoint import Checkpointer
+    from curio.config import read_toml
 
     run = pathlib.Path(run)
     config_file, ckpt_dir = run / "config.toml", run / "checkpoints"
@@ -152,38 +161,36 @@ def load_pretrained(run: str | pathlib.Path) -> tuple[LearnerConfig, dict[str, A
             f"--run {run}: not a `curio rooms` run directory (it needs config.toml and "
             "checkpoints/0, the pre-trained networks)"
         )
-    try:
-        data = tomllib.loads(config_file.read_text())
-    except (OSError, tomllib.TOMLDecodeError) as err:
-        raise ValueError(f"{config_file}: cannot read the config: {err}") from err
+    data = read_toml(config_file)
     world = data.get("world", {})
+    fov = _fov(world, config_file)
     speeds = {k: float(world[k]) for k in ("speed_step", "max_speed") if k in world}
     config = learner_config(data.get("learner", {}), config_file, **speeds)
     # only the shapes: drawing the networks would compile every initialiser
     like = jax.eval_shape(Learner(config).init, jax.random.PRNGKey(0))
     with Checkpointer(ckpt_dir, max_to_keep=None) as ckpt:
         nets = ckpt.restore(0, like={"model": like.model, "q": like.q})
-    return config, nets
+    return Pretrained(config, nets, fov)
 
 
 def run_fov(run: str | pathlib.Path) -> float | None:
-    """The camera's horizontal field of view (rad) a `curio rooms` run's networks were trained
-    with (`[world] fov` of `RUN/config.toml`), or None where the run leaves it at the world's
-    default. The fake Create's rooms camera takes it, so pre-trained networks see the view they
-    learned from; on a real Create it is the webcam's own, and should match.
+    """`load_pretrained(run).fov` without the networks: the field of view (rad) of a `curio
+    rooms` run's `[world]`, or None where it is the world's default.
 
     Raises:
       ValueError: the run's config cannot be read, or its fov is not a number in (0, π).
     """
-    import math
-    import tomllib
+    from curio.config import read_toml
 
     config_file = pathlib.Path(run) / "config.toml"
-    try:
-        data = tomllib.loads(config_file.read_text())
-    except (OSError, tomllib.TOMLDecodeError) as err:
-        raise ValueError(f"{config_file}: cannot read the config: {err}") from err
-    fov = data.get("world", {}).get("fov")
+    return _fov(read_toml(config_file).get("world", {}), config_file)
+
+
+def _fov(world: dict[str, Any], config_file: pathlib.Path) -> float | None:
+    """`[world] fov` of a run's config, checked."""
+    import math
+
+    fov = world.get("fov")
     if fov is None:
         return None
     if isinstance(fov, bool) or not isinstance(fov, (int, float)) or not 0 < fov < math.pi:

@@ -131,14 +131,9 @@ def agent_config(text: str, path: str | pathlib.Path = "<config>") -> AgentConfi
     Raises:
       ValueError: naming `path`, the key and what is allowed.
     """
-    import tomllib
+    from curio.config import check_table, parse_toml
 
-    from curio.config import check_table
-
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise ValueError(f"{path}: cannot read the config: {err}") from err
+    data = parse_toml(text, path)
     return AgentConfig(**check_table(path, "agent", AgentConfig, data.get("agent", {}), RANGES))
 
 

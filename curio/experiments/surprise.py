@@ -21,7 +21,6 @@ import itertools
 import json
 import pathlib
 import shutil
-import tomllib
 from typing import Any
 
 import jax
@@ -29,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from curio.agents.surprise import RANGES, ROTATION, AgentConfig, SurpriseAgent
-from curio.config import check_table
+from curio.config import check_table, read_toml
 from curio.core.behavior import ROTATE_CCW
 from curio.experiments import console
 from curio.experiments import surprise_metrics as sm
@@ -176,10 +175,7 @@ def load_config(path: str | pathlib.Path) -> SurpriseConfig:
         wrong type, or a value out of its range.
     """
     path = pathlib.Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except (OSError, tomllib.TOMLDecodeError) as err:
-        raise ValueError(f"{path}: cannot read the config: {err}") from err
+    data = read_toml(path)
     sections = {"run": RunConfig, "world": WorldConfig, "agent": AgentConfig}
     for name in data:
         if name not in sections:

@@ -95,12 +95,10 @@ def load_config(path: str | pathlib.Path, agent: str = "surprise") -> RobotRunCo
       ValueError: naming the file and the key, for an unknown section or key, a value of the
         wrong type or out of its range.
     """
+    from curio.config import read_toml
+
     path = pathlib.Path(path)
-    try:
-        text = path.read_text()
-    except OSError as err:
-        raise ValueError(f"{path}: cannot read the config: {err}") from err
-    return parse_config(text, path, agent)
+    return _parse_tables(read_toml(path), path, agent)
 
 
 def parse_config(
@@ -113,16 +111,17 @@ def parse_config(
       path: what error messages call it.
       agent: "surprise" (seed A's) or "rooms" (seed B's), whose `[agent]` table it is.
     """
-    import tomllib
+    from curio.config import parse_toml
 
+    return _parse_tables(parse_toml(text, path), path, agent)
+
+
+def _parse_tables(data: dict, path: str | pathlib.Path, agent: str) -> RobotRunConfig:
+    """`parse_config` on the file's tables, already read."""
     from curio.agents import surprise
     from curio.config import check_table
     from curio.robot.loop import ROBOT_RANGES, RobotConfig, check_stop_limits
 
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise ValueError(f"{path}: cannot read the config: {err}") from err
     if agent not in AGENTS:
         raise ValueError(f"agent must be one of {AGENTS}, got {agent!r}")
     if agent == "rooms":
@@ -133,7 +132,7 @@ def parse_config(
                 raise ValueError(
                     f"{path}: unknown section [{name}]; allowed: ['agent', 'learner', 'robot']"
                 )
-        agent_config, learner = rooms.rooms_config(text, path)
+        agent_config, learner = rooms.rooms_config(data, path)
         robot = RobotConfig(
             **check_table(path, "robot", RobotConfig, data.get("robot", {}), ROBOT_RANGES)
         )
@@ -337,7 +336,7 @@ def run(
 
         pretrained = rooms.load_pretrained(run_dir)
         # the fake's rooms camera sees as the run's networks learned to (else the world's 60°)
-        fake_fov = rooms.run_fov(run_dir)
+        fake_fov = pretrained.fov
     config_text = config_path.read_text()
     _prepare_out(out, overwrite)
     try:
@@ -503,7 +502,11 @@ def _run_prepared(
             from curio.agents.rooms import ACTION_NAMES, IMAGE_SHAPE, RoomsAgent
             from curio.robot.trainer import Learning, decision_recorder
 
-            learner_config, nets = pretrained if pretrained is not None else (config.learner, None)
+            learner_config, nets = (
+                (pretrained.learner, pretrained.nets)
+                if pretrained is not None
+                else (config.learner, None)
+            )
             agent = RoomsAgent(config.agent, learner_config, pretrained=nets)
             # a cycle returns only what it changed: the networks are not copied every 30 ms
             step = make_step(agent.cycle, jax.random.fold_in(key, 1), advance=agent.advance)

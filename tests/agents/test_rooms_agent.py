@@ -157,8 +157,9 @@ def test_the_pretrained_networks_are_read_from_a_rooms_run(tmp_path, start):
         load_pretrained(run)
     with Checkpointer(run / "checkpoints", max_to_keep=None) as ckpt:
         ckpt.save(0, {"model": start.learner.model, "q": start.learner.q})
-    config, nets = load_pretrained(run)
+    config, nets, fov = load_pretrained(run)
     assert config == LEARNER
+    assert fov is None  # the run's [world] leaves the camera at the world's default
     agent = RoomsAgent(CONFIG, config, pretrained=nets)
     state = agent.init(jax.random.PRNGKey(5), _obs(0))  # another key: the networks are the run's
     for got, want in zip(

@@ -7,10 +7,9 @@ import dataclasses
 import json
 import math
 import pathlib
-import tomllib
 from typing import Any
 
-from curio.config import check_table, check_value
+from curio.config import check_table, check_value, read_toml
 from curio.experiments.rooms.demonstrations import WALL_SIDE
 from curio.models.learner import RANGES as LEARNER_RANGES
 from curio.models.learner import REWARDS, LearnerConfig
@@ -284,10 +283,7 @@ def load_config(path: str | pathlib.Path) -> RoomsConfig:
         ensemble.
     """
     path = pathlib.Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except (OSError, tomllib.TOMLDecodeError) as err:
-        raise ValueError(f"{path}: cannot read the config: {err}") from err
+    data = read_toml(path)
     allowed = sorted([*SECTIONS, "dream", "seed"])
     for name in data:
         if name not in allowed:
