@@ -21,6 +21,14 @@ import jax
 
 jax.config.update("jax_numpy_rank_promotion", "raise")
 
+if os.environ.get("CURIO_TEST_OPTIMIZE", "0") != "1":
+    # the suite is bound by XLA's compiles, and most programs run a few steps: XLA's backend
+    # optimisation (LLVM's costly passes) takes 14 % of the CPU time of a compile-heavy module
+    # and buys nothing there. The programs compute the same (to floating-point rounding, which
+    # the tests' tolerances allow); CURIO_TEST_OPTIMIZE=1 compiles as `curio` does
+    jax.config.update("jax_disable_most_optimizations", True)
+    os.environ["JAX_DISABLE_MOST_OPTIMIZATIONS"] = "1"  # for the processes the tests start
+
 if os.environ.get("CURIO_TEST_JAX_CACHE", "1") != "0":
     # one directory for the whole session: pytest-xdist's worker processes inherit it from the
     # controlling process, which made it first and removes it at exit, so a program one worker
