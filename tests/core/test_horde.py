@@ -237,7 +237,15 @@ def test_bad_reading_is_skipped_and_learning_goes_on():
     np.testing.assert_array_equal(np.delete(np.asarray(infos.skipped), 2, axis=0), False)
     np.testing.assert_array_equal(infos.diverged, False)  # a bad reading is not divergence
     z = np.asarray(infos.z)
-    np.testing.assert_array_equal(z[2, current], z[1, current])  # the surprise it leaves
+    # the surprise it leaves: the averages are kept to the bit, and Z, computed again from them,
+    # agrees to float32's rounding (a program compiled without XLA's backend optimisation, as
+    # the suite's are, rounds that recomputation differently in the last bit)
+    for g, gs in zip(HORDE.groups, states.groups, strict=True):
+        for row, q in enumerate(g.questions):
+            if current[q]:
+                for field in gs.surprise:
+                    np.testing.assert_array_equal(field[2, row], field[1, row])
+    np.testing.assert_allclose(z[2, current], z[1, current], rtol=1e-6)
     assert np.all(np.isfinite(z)) and np.all(np.isfinite(np.asarray(infos.policy_z)[:, :2]))
     after, before = core_weights(states, 2), core_weights(states, 1)
     for i in np.flatnonzero(current):
