@@ -19,12 +19,22 @@ from flax import struct
 
 from curio.envs import camera as cam
 from curio.envs import create
-from curio.envs.geometry import closest_points, nearest_wall, wall_distance, wrap_angle
+from curio.envs.geometry import (
+    arc_point,
+    closest_points,
+    nearest_wall,
+    sweep_disc,
+    wall_distance,
+    wrap_angle,
+)
 
 __all__ = ["CreateState", "CreateWorld", "Layout", "SensorNoise"]
 
-# bisection steps that find how far along its arc the body can move before touching a wall
-_BISECTIONS = 10
+# a blocked body stops this fraction of the step short of the contact (2 µm at full speed), so
+# that it never rests exactly on a wall
+_BACK_OFF = 2.0**-12
+# walls first met within this fraction of the step of each other all stopped the body (a corner)
+_SAME_CONTACT = 2.0**-10
 # the front bumper's two switches: the left one closes for contacts from 15° right of the heading
 # round to 80° left, the right one mirrored, so a head-on contact closes both and a wall the body
 # only brushes along its side (at 90°) closes neither
@@ -243,10 +253,9 @@ class CreateWorld(Env):
             executed = create.clip_command(jnp.where(command != 0, command + jitter, 0), self.body)
             ps = ps.replace(key=key)
         v_left, v_right = executed[0], executed[1]
-        moved, stopped = self._free_fraction(ps.pose, v_left, v_right)
-        pose = self._at(ps.pose, v_left, v_right, moved)
+        moved, pose, touch, stopped_by = self._sweep(ps.pose, v_left, v_right)
         blocked = 1.0 - moved
-        bump = self._bump(self._at(ps.pose, v_left, v_right, stopped), blocked)
+        bump = self._bump(touch, stopped_by, blocked)
         ps = ps.replace(pose=pose, wheel_velocity=command)
         ps = self._enter_rooms(ps)
         ps, obs = self._sense(ps, moved=moved, blocked=blocked, bump=bump, executed=executed)
@@ -294,47 +303,61 @@ class CreateWorld(Env):
             pose, v_left, v_right, wheel_base=self.body.wheel_base, dt=fraction * self.dt
         )
 
-    def _free_fraction(self, pose, v_left, v_right) -> tuple[jax.Array, jax.Array]:
-        """How far along the step the body can move clear of every wall, and where it is stopped.
+    def _sweep(self, pose, v_left, v_right):
+        """How far along the step the body moves clear of every wall, and what stopped it.
 
-        If the whole step is clear, (1, 1); otherwise a bisection along the arc that keeps the
-        body clear at every trial it accepts: (lo, hi) with the body clear at lo and touching a
-        wall at hi, less than 2⁻¹⁰ of the step (15 µm at full speed) apart.
+        The time of impact is closed-form (`geometry.sweep_disc`: the disc along the step's
+        exact arc against each wall's side and ends). A blocked body stops 2⁻¹² of the step
+        (2 µm at full speed) short of the contact, so it never rests exactly on a wall, and a
+        stop that rounding would still leave inside a wall (closer than where it started) is
+        refused: the body then stays where it was. The body's clearance therefore never falls
+        below the smaller of 0 and its clearance before the step.
+
+        Returns:
+          (moved: the fraction of the step travelled, [];
+           pose: where the body ends, [3];
+           touch: the pose at first contact (the end pose if nothing was hit), [3];
+           stopped_by: which walls the body met first (within 2⁻¹⁰ of the step), bool [K]).
         """
-
-        def ok(s):
-            return self._clearance(self._at(pose, v_left, v_right, s)) >= 0
-
-        def bisect(_, bounds):
-            lo, hi = bounds
-            mid = 0.5 * (lo + hi)
-            clear = ok(mid)
-            return jnp.where(clear, mid, lo), jnp.where(clear, hi, mid)
-
-        lo, hi = jax.lax.fori_loop(0, _BISECTIONS, bisect, (jnp.float32(0.0), jnp.float32(1.0)))
-        free = ok(jnp.float32(1.0))
+        segments = self._walls.segments
+        length = 0.5 * (v_left + v_right) * self.dt
+        turn = (v_right - v_left) / self.body.wheel_base * self.dt
+        kwargs = dict(heading=pose[2], length=length, turn=turn)
+        t_wall = sweep_disc(pose[:2], radius=self.body.radius, segments=segments, **kwargs)
+        t_hit = jnp.min(t_wall)
+        hit = jnp.isfinite(t_hit)
         one = jnp.float32(1.0)
-        return jnp.where(free, one, lo), jnp.where(free, one, hi)
+        _, s_hit = arc_point(jnp.where(hit, t_hit, one), **kwargs)
+        s_hit = jnp.where(hit, s_hit, one)
+        s_stop = jnp.where(hit, jnp.maximum(s_hit - _BACK_OFF, 0.0), one)
+        end = self._at(pose, v_left, v_right, s_stop)
+        ok = self._clearance(end) >= jnp.minimum(self._clearance(pose), 0.0)
+        moved = jnp.where(ok, s_stop, 0.0)
+        end = jnp.where(ok, end, pose)
+        touch = jnp.where(hit, self._at(pose, v_left, v_right, s_hit), end)
+        stopped_by = hit & (t_wall <= t_hit + _SAME_CONTACT)
+        return moved, end, touch, stopped_by
 
-    def _bump(self, pose_blocked, blocked) -> jax.Array:
-        """[left, right] bumper switches, from the walls the body would have entered.
+    def _bump(self, pose_touch, stopped_by, blocked) -> jax.Array:
+        """[left, right] bumper switches, from the walls the body ran into.
 
-        `pose_blocked` is the first pose along the arc at which the body touched a wall; every
-        wall it overlaps there presses the switch whose arc holds that wall's contact bearing
-        (the front bumper: left from 15° right of the heading round to 90° left, right mirrored).
-        Walls within 1 mm count too if they lie within 80° of the heading, so a head-on push
-        into a corner closes both switches while a wall the body only brushes along its side
-        closes neither. A wall behind the body stops it without a bump.
+        `pose_touch` is the pose along the arc at which the body first touched a wall, and
+        `stopped_by` the walls it met there; each presses the switch whose arc holds that wall's
+        contact bearing (the front bumper: left from 15° right of the heading round to 90° left,
+        right mirrored). Walls within 1 mm count too if they lie within 80° of the heading, so a
+        head-on push into a corner closes both switches while a wall the body only brushes along
+        its side closes neither. A wall behind the body stops it without a bump.
         """
-        points, d2 = closest_points(pose_blocked[:2], self._walls.segments)
+        points, d2 = closest_points(pose_touch[:2], self._walls.segments)
         r = self.body.radius
-        entered = (blocked > 0) & (d2 < r**2)  # the walls that stopped the body
+        entered = (blocked > 0) & stopped_by  # the walls that stopped the body
         near = (blocked > 0) & (d2 < (r + _CONTACT_TOLERANCE) ** 2)  # and those it just touches
-        direction = jnp.arctan2(points[:, 1] - pose_blocked[1], points[:, 0] - pose_blocked[0])
-        phi = wrap_angle(direction - pose_blocked[2])  # bearing, counter-clockwise positive
+        direction = jnp.arctan2(points[:, 1] - pose_touch[1], points[:, 0] - pose_touch[0])
+        phi = wrap_angle(direction - pose_touch[2])  # bearing, counter-clockwise positive
         # a wall the body ran into presses the bumper anywhere on its front half; one it only
         # touches must lie within 80° of the heading (not one it brushes along its side)
         side = jnp.where(entered, np.pi / 2, _BUMPER_SIDE)
+        near = near | entered
         left = near & (phi >= -_BUMPER_OVERLAP) & (phi <= side)
         right = near & (phi <= _BUMPER_OVERLAP) & (phi >= -side)
         return jnp.stack([jnp.any(left), jnp.any(right)])
