@@ -182,7 +182,8 @@ def cast(origin, angles, walls: WallSet) -> Hit:
       are float64 and x64 is enabled).
 
     Note:
-      All R × K pairs are tested at once; fine for tens of walls, not for thousands.
+      All R × K pairs are tested, the K walls unrolled into the program: fine for tens of
+      walls, not for thousands.
     """
     _check_shape("origin", origin, (2,), "(x, y)")
     if np.ndim(angles) != 1:
@@ -207,27 +208,49 @@ def _cast(origin, dx, dy, segments) -> Hit:
             wall=jnp.full((num_rays,), -1, jnp.int32),
             u=jnp.zeros((num_rays,), dx.dtype),
         )
-    x0, y0, x1, y1 = (segments[None, :, i] for i in range(4))  # each [1, K]
-    ex, ey = x1 - x0, y1 - y0
-    wx, wy = x0 - origin[0], y0 - origin[1]
-    dx, dy = dx[:, None], dy[:, None]  # [R, 1]
-    denom = dx * ey - dy * ex  # d × e, [R, K]
-    parallel = denom == 0
-    safe = jnp.where(parallel, jnp.ones_like(denom), denom)
-    t = (wx * ey - wy * ex) / safe  # (w × e) / (d × e)
-    s = (wx * dy - wy * dx) / safe  # (w × d) / (d × e)
-    valid = ~parallel & (t > _MIN_T) & (s >= 0) & (s <= 1)
-    t = jnp.where(valid, t, jnp.inf)
-    distance = jnp.min(t, axis=1)
-    # the first segment at the least t: a min over indices, which XLA's CPU backend runs several
-    # times faster than an argmin (a reduction over (value, index) pairs)
-    k = jnp.arange(num_walls, dtype=jnp.int32)[None, :]
-    best = valid & (t == distance[:, None])
-    wall = jnp.min(jnp.where(best, k, num_walls), axis=1)  # K where no segment is hit
-    length = jnp.sqrt(ex * ex + ey * ey)
-    u = jnp.sum(jnp.where(k == wall[:, None], s * length, 0), axis=1)
-    hit = wall < num_walls
-    return Hit(distance=distance, wall=jnp.where(hit, wall, -1), u=u)
+
+    # One ray against one wall at a time, a loop over the K walls: each wall's test is
+    # elementwise over the rays (and over the worlds under vmap), one loop XLA vectorises, where
+    # a reduction over a [R, K] array is a scalar loop on a CPU; and the loop's results are made
+    # once, where an unrolled chain would be fused into (and redone by) each of its consumers,
+    # a per-pixel loop among them. No wall's test divides: with the signs made so that d × e > 0,
+    # t = n/m and s = n_s/m are compared as fractions, the nearest hit is kept as its (n, n_s,
+    # m), and the one division per ray comes after the loop. A strict < in wall order keeps the
+    # lowest index on a tie.
+    def one_wall(k, best):
+        num_t, num_s, den, wall, length = best
+        x0, y0, x1, y1 = segments[k, 0], segments[k, 1], segments[k, 2], segments[k, 3]
+        ex, ey = x1 - x0, y1 - y0
+        wx, wy = x0 - origin[0], y0 - origin[1]
+        denom = dx * ey - dy * ex  # d × e, [R]
+        sign = jnp.where(denom < 0, -1.0, 1.0).astype(dx.dtype)
+        m = sign * denom  # |d × e|
+        n = sign * (wx * ey - wy * ex)  # t = n / m, t·(d × e) = w × e
+        n_s = sign * (wx * dy - wy * dx)  # s = n_s / m, s·(d × e) = w × d
+        valid = (m > 0) & (n > _MIN_T * m) & (n_s >= 0) & (n_s <= m)
+        nearer = valid & (n * den < num_t * m)  # n/m < num_t/den
+        return (
+            jnp.where(nearer, n, num_t),
+            jnp.where(nearer, n_s, num_s),
+            jnp.where(nearer, m, den),
+            jnp.where(nearer, k, wall),
+            jnp.where(nearer, jnp.sqrt(ex * ex + ey * ey), length),
+        )
+
+    zero = jnp.zeros((num_rays,), dx.dtype)
+    no_hit = (zero + 1, zero, zero, jnp.full((num_rays,), -1, jnp.int32), zero)  # t = 1/0
+    num_t, num_s, den, wall, length = jax.lax.fori_loop(
+        0,
+        num_walls,
+        one_wall,
+        no_hit,
+        unroll=4 if num_walls >= 8 else 1,  # ≥ 2 trips: a loop
+    )
+    hit = wall >= 0
+    safe = jnp.where(hit, den, 1)
+    distance = jnp.where(hit, num_t / safe, jnp.inf)
+    u = jnp.where(hit, num_s / safe * length, 0)
+    return Hit(distance=distance, wall=wall, u=u)
 
 
 def render(camera: Camera, pose, walls: WallSet) -> jax.Array:

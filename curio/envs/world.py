@@ -362,6 +362,10 @@ class CreateWorld(Env):
         right = near & (phi <= _BUMPER_OVERLAP) & (phi >= -side)
         return jnp.stack([jnp.any(left), jnp.any(right)])
 
+    def _render(self, pose) -> jax.Array:
+        """The camera's frame from `pose` (`camera.render`), uint8 [H, W, C]."""
+        return cam.render(self.camera, pose, self._walls)
+
     def _enter_rooms(self, ps: CreateState) -> CreateState:
         if self._rooms.shape[0] == 0:
             return ps
@@ -395,7 +399,7 @@ class CreateWorld(Env):
             v_left, v_right, wheel_base=self.body.wheel_base, dt=moved * self.dt
         )
         wall_range = cam.range_sensor(ps.pose[:2], ps.pose[2], _WALL_SENSOR_ANGLE, self._walls)
-        image = cam.render(self.camera, ps.pose, self._walls)
+        image = self._render(ps.pose)
         if self.noise is not None:
             key, k_camera = jax.random.split(key)
             image = cam.add_noise(
