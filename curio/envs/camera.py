@@ -239,13 +239,16 @@ def _cast(origin, dx, dy, segments) -> Hit:
 
     zero = jnp.zeros((num_rays,), dx.dtype)
     no_hit = (zero + 1, zero, zero, jnp.full((num_rays,), -1, jnp.int32), zero)  # t = 1/0
-    num_t, num_s, den, wall, length = jax.lax.fori_loop(
-        0,
-        num_walls,
-        one_wall,
-        no_hit,
-        unroll=4 if num_walls >= 8 else 1,  # ≥ 2 trips: a loop
-    )
+    if num_rays == 1:  # one ray (the wall sensor) has one consumer: the walls unrolled inline
+        best = no_hit
+        for k in range(num_walls):
+            best = one_wall(k, best)
+        num_t, num_s, den, wall, length = best
+    else:  # unrolled by 4 where that leaves ≥ 2 trips (one trip would be inlined)
+        unroll = 4 if num_walls >= 8 else 1
+        num_t, num_s, den, wall, length = jax.lax.fori_loop(
+            0, num_walls, one_wall, no_hit, unroll=unroll
+        )
     hit = wall >= 0
     safe = jnp.where(hit, den, 1)
     distance = jnp.where(hit, num_t / safe, jnp.inf)
