@@ -68,9 +68,13 @@ def machine() -> str:
         mem_s = ""
     dev = jax.devices()[0]
     kind = getattr(dev, "device_kind", dev.platform)
+    # `taskset -c 0 python scripts/...` runs on one core of the machine's: say so, since the
+    # command line the script sees does not show it
+    allowed = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    pinned = f" (this run pinned to {allowed} of them)" if allowed != os.cpu_count() else ""
     return (
-        f"{cpu}, {os.cpu_count()} cores{mem_s}; jax {jax.__version__} on {dev.platform} ({kind}); "
-        f"Python {platform.python_version()}"
+        f"{cpu}, {os.cpu_count()} cores{pinned}{mem_s}; jax {jax.__version__} on {dev.platform} "
+        f"({kind}); Python {platform.python_version()}"
     )
 
 

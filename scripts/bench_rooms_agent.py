@@ -9,8 +9,12 @@ Figures, ms (after a warm-up that compiles every program):
   the robot's learner updates once every `decisions_per_update` decisions);
 - `update`: one `sample` + `learn` with its result ready, p50 / max.
 
+The jitted step is handed `RoomsAgent.acting(state)`, as the robot hands it; `--whole-state`
+hands it the whole state instead (the target network and optimiser states too), for comparison.
+
 Usage:
   python scripts/bench_rooms_agent.py [--cycles 600] [--config configs/robot_rooms.toml]
+                                      [--whole-state]
 """
 
 from __future__ import annotations
@@ -37,6 +41,9 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--cycles", type=int, default=600)
     p.add_argument("--config", default=CONFIG)
+    p.add_argument(
+        "--whole-state", action="store_true", help="hand the step the whole state, not acting's"
+    )
     args = p.parse_args(argv)
     with open(args.config) as f:
         agent_config, learner_config = rooms_config(f.read(), args.config)
@@ -44,10 +51,12 @@ def main(argv=None) -> int:
     rng = np.random.default_rng(0)
     frames = rng.integers(0, 256, (64, 64, 64, 1), dtype=np.uint8)
     state = agent.init(jax.random.PRNGKey(0), {"image": frames[0]})
-    cycle = jax.jit(agent.cycle)  # as the robot runs it (`curio.robot.loop.make_step(advance=)`)
+    # as the robot runs it (`curio.robot.loop.make_step(advance=..., view=...)`)
+    cycle = jax.jit(agent.cycle)
+    view = (lambda s: s) if args.whole_state else agent.acting
 
     def step(state, obs, key):
-        change, command, info = cycle(state, obs, key)
+        change, command, info = cycle(view(state), obs, key)
         return agent.advance(state, change), command, info
 
     learn, sample = jax.jit(agent.learn), jax.jit(agent.sample)
@@ -86,6 +95,8 @@ def main(argv=None) -> int:
     stop.set()
     thread.join()
     print(f"load average: {' '.join(f'{x:.2f}' for x in os.getloadavg())}; jax {jax.__version__}")
+    handed = "the whole state" if args.whole_state else "RoomsAgent.acting(state)"
+    print(f"the step is handed {handed}: {len(jax.tree.leaves(view(state)))} arrays")
     print("| what | ms p50 / p99 / max |\n|---|---:|")
     print(f"| act, alone, every cycle | {_p(alone)} |")
     print(f"| act, alone, decisions | {_p(alone[dec])} |")

@@ -422,6 +422,18 @@ class RoomsAgent:
         )
         return state._replace(learner=learner, **c)
 
+    def acting(self, state: RoomsState) -> RoomsState:
+        """The part of `state` a cycle reads: the learner's target network and optimiser
+        states (86 of the shipped config's 167 arrays, 2.1 of its 4.6 MB) set to None.
+
+        A jitted call pays for every array it is handed, read or not: a shell hands
+        `cycle` this (`curio.robot.loop.make_step(view=agent.acting)`) and keeps the whole
+        state for `advance`. `cycle(acting(s), obs, key)` equals `cycle(s, obs, key)`.
+        """
+        return state._replace(
+            learner=state.learner._replace(target_q=None, model_opt=None, q_opt=None)
+        )
+
     def cycle(self, state: RoomsState, obs, key) -> tuple[RoomsChange, jax.Array, RoomsInfo]:
         """`act` returning only what a cycle changes (RoomsChange), not the whole state.
 

@@ -368,6 +368,7 @@ def make_step(
     *,
     prepare: Callable | None = None,
     advance: Callable | None = None,
+    view: Callable | None = None,
 ) -> Callable:
     """The loop's step: `(state, obs, cycle) -> (state, command, info)`, jitted.
 
@@ -381,6 +382,10 @@ def make_step(
         call: an agent whose step only reads most of its state (seed B's networks,
         `curio.agents.rooms.RoomsAgent.cycle`) returns only what changed, since a jitted
         call copies every array it returns.
+      view: optional `(state) -> state`, with `advance` only: the part of the state the step
+        reads (`RoomsAgent.acting`), taken outside the jitted call and handed to it in the
+        state's place, since a jitted call pays for every array it is handed as well;
+        `advance` gets the whole state.
 
     Returns:
       The jitted function (with `advance`, a function around it).
@@ -389,6 +394,8 @@ def make_step(
 
     if prepare is not None and advance is not None:
         raise ValueError("make_step takes prepare or advance, not both: advance drops prepare's")
+    if view is not None and advance is None:
+        raise ValueError("make_step's view needs advance: without it the step returns the state")
 
     def step(state, obs, cycle):
         if prepare is not None:
@@ -400,7 +407,7 @@ def make_step(
         return jitted
 
     def advanced(state, obs, cycle):
-        change, command, info = jitted(state, obs, cycle)
+        change, command, info = jitted(state if view is None else view(state), obs, cycle)
         return advance(state, change), command, info
 
     return advanced

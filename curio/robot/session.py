@@ -509,7 +509,12 @@ def _run_prepared(
             )
             agent = RoomsAgent(config.agent, learner_config, pretrained=nets)
             # a cycle returns only what it changed: the networks are not copied every 30 ms
-            step = make_step(agent.cycle, jax.random.fold_in(key, 1), advance=agent.advance)
+            step = make_step(
+                agent.cycle,
+                jax.random.fold_in(key, 1),
+                advance=agent.advance,
+                view=agent.acting,
+            )
             meta.update(
                 mode="rooms",
                 agent="rooms",

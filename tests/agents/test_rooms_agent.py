@@ -190,3 +190,20 @@ def test_the_runs_field_of_view_is_read_and_checked(tmp_path):
             run_fov(tmp_path)
     with pytest.raises(ValueError, match="cannot read the config"):
         run_fov(tmp_path / "missing")
+
+
+def test_a_cycle_handed_the_acting_view_equals_one_handed_the_whole_state(start):
+    # the robot hands the jitted cycle `acting(state)` (`make_step(view=...)`): the same
+    # change, command and info, from fewer arrays, at a decision and between decisions
+    assert AGENT.acting(start).learner.q_opt is None
+    cycle = jax.jit(AGENT.cycle)
+    whole, view = cycle, lambda s, o, k: cycle(AGENT.acting(s), o, k)  # the view outside the jit
+    assert len(jax.tree.leaves(AGENT.acting(start))) < len(jax.tree.leaves(start))
+    state = start
+    for t in range(2 * CONFIG.decision_cycles):
+        got = view(state, _obs(t), jax.random.key(t))
+        want = whole(state, _obs(t), jax.random.key(t))
+        for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(want), strict=True):
+            np.testing.assert_array_equal(a, b)
+        state = AGENT.advance(state, want[0])
+    assert int(state.decisions) == 2

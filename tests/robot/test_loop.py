@@ -525,6 +525,27 @@ def test_seed_as_agent_step_compiles_once_across_cycles():
     assert int(info.policy) >= 0  # cycle 3 ran the curious behaviour
 
 
+def test_make_step_hands_the_view_to_the_jitted_step_and_the_whole_state_to_advance():
+    seen = []
+
+    def agent_step(state, obs, key):
+        seen.append(sorted(state))  # traced once: the keys the jitted step was handed
+        return {"n": state["n"] + obs}, obs, {}
+
+    step = make_step(
+        agent_step,
+        jax.random.PRNGKey(0),
+        advance=lambda state, change: {**state, **change},
+        view=lambda state: {"n": state["n"]},
+    )
+    state = {"n": np.float32(1.0), "big": np.zeros(3, np.float32)}
+    state, command, _ = step(state, np.float32(2.0), np.int32(0))
+    assert seen == [["n"]] and sorted(state) == ["big", "n"]
+    assert float(state["n"]) == 3.0 and float(command) == 2.0
+    with pytest.raises(ValueError, match="view needs advance"):
+        make_step(agent_step, jax.random.PRNGKey(0), view=lambda s: s)
+
+
 def test_checkpoints_are_written_beside_the_loop_and_at_the_end(tmp_path):
     from curio.agents.checkpoint import Checkpointer
 
