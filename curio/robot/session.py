@@ -340,31 +340,105 @@ def run(
     config_text = config_path.read_text()
     _prepare_out(out, overwrite)
     try:
-        return _run_prepared(
-            port=port,
-            model=model,
-            camera=camera,
-            duration=duration,
-            faults=faults,
-            out=out,
-            view=view,
-            teleop=teleop,
-            keys=keys,
-            err=err,
-            config=config,
-            config_text=config_text,
-            fake_port=fake_port,
-            agent_name=agent,
-            run_dir=run_dir,
-            pretrained=pretrained,
-            fake_fov=fake_fov,
-        )
+        with StartSignals() as start_signals:
+            return _run_prepared(
+                start_signals=start_signals,
+                port=port,
+                model=model,
+                camera=camera,
+                duration=duration,
+                faults=faults,
+                out=out,
+                view=view,
+                teleop=teleop,
+                keys=keys,
+                err=err,
+                config=config,
+                config_text=config_text,
+                fake_port=fake_port,
+                agent_name=agent,
+                run_dir=run_dir,
+                pretrained=pretrained,
+                fake_fov=fake_fov,
+            )
     except BaseException:
         if not (out / "metrics.json").exists():
             # a failed start (or one interrupted before its first cycle) leaves nothing that
             # would block a retry: what it wrote goes (a run that had cycles keeps its log)
             _clean_failed(out)
         raise
+
+
+class StartSignals:
+    """SIGINT and SIGTERM while `curio robot` starts, before its loop handles them itself.
+
+    Starting takes seconds (the fake Create, the driver, the agent's compile). Without this a
+    SIGTERM then killed the command outright (no cleanup, its shared memory left to the
+    resource tracker), and a Ctrl-C handled inside one of JAX's garbage-collection callbacks
+    was swallowed there ("Exception ignored in _xla_gc_callback") and the run went on. Here
+    either signal is remembered and raises KeyboardInterrupt where the command is, except
+    inside a garbage collection, where a raise would be swallowed: `check()` at the next step
+    of the start raises it then. `release()` hands the signals back just before the loop
+    installs its own. The driver holds the wheels throughout: nothing drives before the
+    loop's first cycle.
+
+    A no-op off the main thread (signals can only be handled there).
+    """
+
+    def __init__(self) -> None:
+        self.signalled: int | None = None
+        self._previous: dict = {}
+        self._collecting = False
+
+    def __enter__(self) -> StartSignals:
+        import gc
+        import signal
+        import threading
+
+        if threading.current_thread() is threading.main_thread():
+            # a collection is bracketed by the first callback's "start" and the last's "stop"
+            gc.callbacks.insert(0, self._gc_first)
+            gc.callbacks.append(self._gc_last)
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._previous[sig] = signal.signal(sig, self._on_signal)
+        return self
+
+    def _gc_first(self, phase, info) -> None:
+        if phase == "start":
+            self._collecting = True
+
+    def _gc_last(self, phase, info) -> None:
+        if phase == "stop":
+            self._collecting = False
+
+    def _on_signal(self, signum, frame) -> None:
+        self.signalled = signum
+        if not self._collecting:
+            raise KeyboardInterrupt
+
+    def check(self) -> None:
+        """Raise KeyboardInterrupt if a signal came (one that came inside a collection)."""
+        if self.signalled is not None:
+            raise KeyboardInterrupt
+
+    def release(self) -> None:
+        """Give SIGINT and SIGTERM back their handlers from before (the loop takes them over)."""
+        self._restore()
+        self.check()
+
+    def __exit__(self, *exc) -> None:
+        self._restore()
+
+    def _restore(self) -> None:
+        import gc
+        import signal
+
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+        self._previous = {}
+        for callback in (self._gc_first, self._gc_last):
+            if callback in gc.callbacks:
+                gc.callbacks.remove(callback)
 
 
 def _clean_failed(out: pathlib.Path) -> None:
@@ -399,6 +473,7 @@ def _run_prepared(
     run_dir=None,
     pretrained=None,
     fake_fov=None,
+    start_signals: StartSignals | None = None,
 ) -> int:
     import json
     import time
@@ -452,6 +527,8 @@ def _run_prepared(
                 fov=fake_fov,
             )
             port = handle.port
+        if start_signals is not None:
+            start_signals.check()
         size = (rc.image_height, rc.image_width)
         if camera == "fake":
             cam = handle.camera()
@@ -608,6 +685,8 @@ def _run_prepared(
             file=err,
         )
         loop.warm()
+        if start_signals is not None:
+            start_signals.check()  # a Ctrl-C during the compile, if JAX swallowed its raise
         view = view and not teleop  # the live view shows the agent's predictions
         if view:
             live = View(
@@ -629,6 +708,8 @@ def _run_prepared(
         injector = _Injector(handle, plan)
         acker = _Acker(link, err, keys_from_terminal=view and sys.stdin.isatty())
         try:
+            if start_signals is not None:
+                start_signals.release()  # the loop handles SIGINT and SIGTERM from here
             injector.start()
             acker.start()
             loop.run(duration)
