@@ -92,6 +92,12 @@ def main(argv: list[str] | None = None) -> int:
     compile_cache.enable(disabled=args.no_compile_cache)
     try:
         return args.run(args)
+    except KeyboardInterrupt:  # Ctrl-C: one line, not the traceback of whatever it stopped
+        print(
+            f"\ncurio {args.command}: interrupted{_AFTER_CTRL_C.get(args.command, '')}",
+            file=sys.stderr,
+        )
+        return 130
     except ModuleNotFoundError as err:
         needs = _NEEDS.get((err.name or "").split(".")[0])
         if needs is None:
@@ -99,6 +105,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"curio {args.command}: {err.name} is not installed; {needs}", file=sys.stderr)
         return 2
 
+
+# what a command interrupted by Ctrl-C keeps (`curio robot` says its own: the wheels stopped)
+_AFTER_CTRL_C = {
+    "surprise": "; what was checkpointed is kept, and --resume continues from it",
+}
 
 # what to install for a module that an optional part of curio needs
 _NEEDS = {

@@ -24,6 +24,22 @@ def test_demo_writes_metrics_and_figure(tmp_path, capsys):
     assert png.startswith(b"\x89PNG")
 
 
+def test_ctrl_c_ends_a_command_with_one_line(tmp_path, capsys, monkeypatch):
+    from curio.experiments import known_answers, surprise
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(surprise, "run", interrupted)
+    monkeypatch.setattr(known_answers, "run", interrupted)
+    code = cli.main(["surprise", "--seeds", "1", "--out", str(tmp_path / "s")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 130 and err[-1].startswith("curio surprise: interrupted; what was checkpointed")
+    assert "--resume" in err[-1] and not any("Traceback" in line for line in err)
+    assert cli.main(["known-answers", "--out", str(tmp_path / "k")]) == 130
+    assert capsys.readouterr().err.strip() == "curio known-answers: interrupted"
+
+
 def test_bad_arguments_say_what_is_allowed(capsys):
     with pytest.raises(SystemExit):
         cli.main(["known-answers", "--seeds", "0"])
