@@ -17,7 +17,7 @@ from curio.envs.camera import PEN_CAMERA, ROOMS_CAMERA, Camera, WallSet
 from curio.envs.create import CREATE, CREATE2, BatteryParams, Body
 from curio.envs.pen import Pen
 from curio.envs.rooms import Rooms
-from curio.envs.world import CreateState, CreateWorld, Layout, SensorNoise
+from curio.envs.world import CreateState, CreateWorld, Layout, SensorNoise, WorldParams
 
 __all__ = [
     "CREATE",
@@ -34,6 +34,7 @@ __all__ = [
     "Rooms",
     "SensorNoise",
     "WallSet",
+    "WorldParams",
     "camera",
     "create",
     "geometry",

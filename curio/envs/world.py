@@ -28,7 +28,7 @@ from curio.envs.geometry import (
     wrap_angle,
 )
 
-__all__ = ["CreateState", "CreateWorld", "Layout", "SensorNoise"]
+__all__ = ["CreateState", "CreateWorld", "Layout", "SensorNoise", "WorldParams"]
 
 # a blocked body stops this fraction of the step short of the contact (2 µm at full speed), so
 # that it never rests exactly on a wall
@@ -95,6 +95,31 @@ class SensorNoise:
     gain_sd: float = 0.01
     current_resolution: float = 1.0
     wheel_speed_sd: float = 0.005
+
+
+@struct.dataclass
+class WorldParams:
+    """A world's physical parameters as a pytree (gymnax's `EnvParams`): `reset` and `step` take
+    them, and default to the world's own (`CreateWorld.default_params`), so a step vmaps over
+    bodies, batteries and sensor noise. The payload is the state's (`with_payload`).
+
+    Build them with `CreateWorld.params(**changes)`, which checks that a body cannot cross a wall
+    in one step at the world's `dt` (what the world's constructor checks of its own body).
+
+    Attributes:
+      wheel_base: the distance between the wheels, m (`create.Body.wheel_base`).
+      radius: the body's radius, m.
+      max_speed: each wheel's speed limit, m/s (Drive Direct's clip).
+      battery: BatteryParams.
+      noise: SensorNoise, or None where the world has no sensor noise: which of the two is fixed
+        by the world (a world built with `noise=None` draws none), only the values may change.
+    """
+
+    wheel_base: Any
+    radius: Any
+    max_speed: Any
+    battery: create.BatteryParams
+    noise: SensorNoise | None = None
 
 
 # no noise beyond the battery current's own: the worlds' sensors when `noise` is None
@@ -193,6 +218,67 @@ class CreateWorld(Env):
         self._walls = jax.tree.map(lambda a: jnp.asarray(a, jnp.float32), layout.walls)
         self._rooms = jnp.asarray(layout.rooms, jnp.float32).reshape(-1, 4)
 
+    @property
+    def default_params(self) -> WorldParams:
+        """The world's own parameters: its body's, its battery's and its sensor noise."""
+        return WorldParams(
+            wheel_base=self.body.wheel_base,
+            radius=self.body.radius,
+            max_speed=self.body.max_speed,
+            battery=self.battery,
+            noise=self.noise,
+        )
+
+    def params(self, **changes) -> WorldParams:
+        """`default_params` with `changes` (fields of WorldParams), checked on the host.
+
+        A change given as an array [N] (or a BatteryParams or SensorNoise with [N] fields) makes
+        a batch of N: every other field is broadcast to [N] as well, so
+        `jax.vmap(env.step, in_axes=(None, None, 0))(state, action, params)` steps N worlds.
+
+        Raises:
+          ValueError: an unknown field; noise given to a world without it, or None to one with
+            it; a body that could cross a wall in one step (radius < 4 · max_speed · dt) or a
+            non-positive size.
+        """
+        fields = [f.name for f in dataclasses.fields(WorldParams)]
+        unknown = sorted(set(changes) - set(fields))
+        if unknown:
+            raise ValueError(f"unknown world parameters {unknown}; allowed: {fields}")
+        params = self.default_params.replace(**changes)
+        sizes = {np.shape(leaf)[0] for leaf in jax.tree.leaves(changes) if np.ndim(leaf) > 0}
+        if len(sizes) > 1:
+            raise ValueError(f"the changes' batches differ in size: {sorted(sizes)}")
+        if sizes:
+            (n,) = sizes
+            params = jax.tree.map(
+                lambda leaf: np.broadcast_to(np.asarray(leaf, np.float32), (n,)), params
+            )
+        if (params.noise is None) != (self.noise is None):
+            raise ValueError(
+                "noise: this world was built "
+                + ("without sensor noise (noise=None)" if self.noise is None else "with it")
+                + "; build it with noise= to change whether it has any, and give SensorNoise "
+                "values here only to a world that has noise"
+            )
+        radius, speed = np.asarray(params.radius), np.asarray(params.max_speed)
+        wheel_base = np.asarray(params.wheel_base)
+        if np.any(radius <= 0) or np.any(speed <= 0) or np.any(wheel_base <= 0):
+            raise ValueError("radius, max_speed and wheel_base must be positive")
+        if np.any(4 * speed * self.dt > radius):
+            raise ValueError(
+                f"a body of radius {radius} m at up to {speed} m/s could cross a wall in one "
+                f"step of {self.dt} s: radius must be at least 4 · max_speed · dt"
+            )
+        return params
+
+    def _resolve(self, params: WorldParams | None) -> WorldParams:
+        if params is None:
+            return self.default_params
+        if (params.noise is None) != (self.noise is None):
+            raise ValueError("params.noise must be None exactly where the world's noise is")
+        return params
+
     # --- brax Env API ---------------------------------------------------------------------------
 
     @property
@@ -211,54 +297,61 @@ class CreateWorld(Env):
         """curio's own kinematic pipeline (not one of brax's physics backends)."""
         return "curio"
 
-    def reset(self, rng: jax.Array) -> State:
+    def reset(self, rng: jax.Array, params: WorldParams | None = None) -> State:
         """A robot at rest with a charged battery, at a pose drawn from `rng` (or the fixed one).
 
         Args:
           rng: a raw PRNG key, uint32 [2] (as brax's wrappers pass).
+          params: WorldParams (default: the world's own, `default_params`).
         """
+        p = self._resolve(params)
         rng = _raw_key(rng)
         key, k_pose = jax.random.split(rng)
         if self.fixed_start:
             pose = jnp.asarray(self.layout.start_pose, jnp.float32)
         else:
-            pose = self._random_pose(k_pose)
+            pose = self._random_pose(k_pose, p)
         num_rooms = self._rooms.shape[0]
         ps = CreateState(
             pose=pose,
             wheel_velocity=jnp.zeros(2, jnp.float32),
             payload=jnp.zeros((), jnp.float32),
-            charge=jnp.asarray(
-                self.battery.initial_charge * self.battery.capacity_mah, jnp.float32
-            ),
+            charge=jnp.asarray(p.battery.initial_charge * p.battery.capacity_mah, jnp.float32),
             key=key,
             room=jnp.int32(-1),
             rooms_entered=jnp.zeros((num_rooms,), bool),
         )
         ps = self._enter_rooms(ps)
         ps, obs = self._sense(
-            ps, moved=jnp.float32(1.0), blocked=jnp.float32(0.0), bump=jnp.zeros(2, bool)
+            ps, p, moved=jnp.float32(1.0), blocked=jnp.float32(0.0), bump=jnp.zeros(2, bool)
         )
         zero = jnp.zeros((), jnp.float32)
         return State(pipeline_state=ps, obs=obs, reward=zero, done=zero, metrics={}, info={})
 
-    def step(self, state: State, action: jax.Array) -> State:
-        """One 30 ms step under the Drive Direct command `action` = [left, right] m/s."""
+    def step(self, state: State, action: jax.Array, params: WorldParams | None = None) -> State:
+        """One 30 ms step under the Drive Direct command `action` = [left, right] m/s.
+
+        Args:
+          state: the world's State.
+          action: [left, right] m/s.
+          params: WorldParams (default: the world's own, `default_params`).
+        """
+        p = self._resolve(params)
         ps: CreateState = state.pipeline_state
-        command = create.clip_command(jnp.asarray(action, jnp.float32), self.body)
+        command = create.clip_command(jnp.asarray(action, jnp.float32), p)  # p.max_speed
         executed = command
-        if self.noise is not None:
+        if p.noise is not None:
             key, k_wheels = jax.random.split(ps.key)
-            jitter = self.noise.wheel_speed_sd * jax.random.normal(k_wheels, (2,))
-            executed = create.clip_command(jnp.where(command != 0, command + jitter, 0), self.body)
+            jitter = p.noise.wheel_speed_sd * jax.random.normal(k_wheels, (2,))
+            executed = create.clip_command(jnp.where(command != 0, command + jitter, 0), p)
             ps = ps.replace(key=key)
         v_left, v_right = executed[0], executed[1]
-        moved, pose, touch, stopped_by = self._sweep(ps.pose, v_left, v_right)
+        moved, pose, touch, stopped_by = self._sweep(ps.pose, v_left, v_right, p)
         blocked = 1.0 - moved
-        bump = self._bump(touch, stopped_by, blocked)
+        bump = self._bump(touch, stopped_by, blocked, p)
         ps = ps.replace(pose=pose, wheel_velocity=command)
         ps = self._enter_rooms(ps)
-        ps, obs = self._sense(ps, moved=moved, blocked=blocked, bump=bump, executed=executed)
+        ps, obs = self._sense(ps, p, moved=moved, blocked=blocked, bump=bump, executed=executed)
         return state.replace(pipeline_state=ps, obs=obs)
 
     # --- curio's additions ----------------------------------------------------------------------
@@ -280,7 +373,7 @@ class CreateWorld(Env):
 
     # --- internals ------------------------------------------------------------------------------
 
-    def _random_pose(self, key) -> jax.Array:
+    def _random_pose(self, key, p: WorldParams) -> jax.Array:
         x0, y0, x1, y1 = self.layout.start_box
         k_xy, k_theta = jax.random.split(key)
         lo = jnp.array([x0, y0], jnp.float32)
@@ -289,21 +382,21 @@ class CreateWorld(Env):
         # body clear of the outer walls, so only a layout with walls inside its box (none of
         # curio's) could leave all eight blocked, and then the first is used
         xy = jax.random.uniform(k_xy, (8, 2), minval=lo, maxval=hi)
-        margin = self.body.radius + 0.02
+        margin = p.radius + 0.02
         clear = jax.vmap(lambda p: nearest_wall(p, self._walls.segments).distance)(xy) > margin
         xy = xy[jnp.argmax(clear)]
         theta = jax.random.uniform(k_theta, (), minval=-jnp.pi, maxval=jnp.pi)
         return jnp.concatenate([xy, theta[None]])
 
-    def _clearance(self, pose) -> jax.Array:
-        return wall_distance(pose[:2], self._walls.segments) - self.body.radius
+    def _clearance(self, pose, p: WorldParams) -> jax.Array:
+        return wall_distance(pose[:2], self._walls.segments) - p.radius
 
-    def _at(self, pose, v_left, v_right, fraction):
+    def _at(self, pose, v_left, v_right, fraction, p: WorldParams):
         return create.integrate(
-            pose, v_left, v_right, wheel_base=self.body.wheel_base, dt=fraction * self.dt
+            pose, v_left, v_right, wheel_base=p.wheel_base, dt=fraction * self.dt
         )
 
-    def _sweep(self, pose, v_left, v_right):
+    def _sweep(self, pose, v_left, v_right, params: WorldParams | None = None):
         """How far along the step the body moves clear of every wall, and what stopped it.
 
         The time of impact is closed-form (`geometry.sweep_disc`: the disc along the step's
@@ -319,26 +412,27 @@ class CreateWorld(Env):
            touch: the pose at first contact (the end pose if nothing was hit), [3];
            stopped_by: which walls the body met first (within 2⁻¹⁰ of the step), bool [K]).
         """
+        p = self._resolve(params)
         segments = self._walls.segments
         length = 0.5 * (v_left + v_right) * self.dt
-        turn = (v_right - v_left) / self.body.wheel_base * self.dt
+        turn = (v_right - v_left) / p.wheel_base * self.dt
         kwargs = dict(heading=pose[2], length=length, turn=turn)
-        t_wall = sweep_disc(pose[:2], radius=self.body.radius, segments=segments, **kwargs)
+        t_wall = sweep_disc(pose[:2], radius=p.radius, segments=segments, **kwargs)
         t_hit = jnp.min(t_wall)
         hit = jnp.isfinite(t_hit)
         one = jnp.float32(1.0)
         _, s_hit = arc_point(jnp.where(hit, t_hit, one), **kwargs)
         s_hit = jnp.where(hit, s_hit, one)
         s_stop = jnp.where(hit, jnp.maximum(s_hit - _BACK_OFF, 0.0), one)
-        end = self._at(pose, v_left, v_right, s_stop)
-        ok = self._clearance(end) >= jnp.minimum(self._clearance(pose), 0.0)
+        end = self._at(pose, v_left, v_right, s_stop, p)
+        ok = self._clearance(end, p) >= jnp.minimum(self._clearance(pose, p), 0.0)
         moved = jnp.where(ok, s_stop, 0.0)
         end = jnp.where(ok, end, pose)
-        touch = jnp.where(hit, self._at(pose, v_left, v_right, s_hit), end)
+        touch = jnp.where(hit, self._at(pose, v_left, v_right, s_hit, p), end)
         stopped_by = hit & (t_wall <= t_hit + _SAME_CONTACT)
         return moved, end, touch, stopped_by
 
-    def _bump(self, pose_touch, stopped_by, blocked) -> jax.Array:
+    def _bump(self, pose_touch, stopped_by, blocked, p: WorldParams) -> jax.Array:
         """[left, right] bumper switches, from the walls the body ran into.
 
         `pose_touch` is the pose along the arc at which the body first touched a wall, and
@@ -349,7 +443,7 @@ class CreateWorld(Env):
         its side closes neither. A wall behind the body stops it without a bump.
         """
         points, d2 = closest_points(pose_touch[:2], self._walls.segments)
-        r = self.body.radius
+        r = p.radius
         entered = (blocked > 0) & stopped_by  # the walls that stopped the body
         near = (blocked > 0) & (d2 < (r + _CONTACT_TOLERANCE) ** 2)  # and those it just touches
         direction = jnp.arctan2(points[:, 1] - pose_touch[1], points[:, 0] - pose_touch[0])
@@ -376,7 +470,7 @@ class CreateWorld(Env):
         return ps.replace(room=room, rooms_entered=ps.rooms_entered | inside)
 
     def _sense(
-        self, ps: CreateState, *, moved, blocked, bump, executed=None
+        self, ps: CreateState, p: WorldParams, *, moved, blocked, bump, executed=None
     ) -> tuple[CreateState, dict]:
         """The observation of `ps`; `executed` are the wheel speeds the step ran (default: the
         commanded ones)."""
@@ -385,35 +479,35 @@ class CreateWorld(Env):
         executed = ps.wheel_velocity if executed is None else executed
         v_left, v_right = executed[0], executed[1]
         current = create.battery_current(
-            self.battery,
+            p.battery,
             v_left=v_left,
             v_right=v_right,
             payload=ps.payload,
             blocked=blocked,
             noise=noise[0],
         )
-        charge = create.battery_charge(self.battery, charge=ps.charge, current=current, dt=self.dt)
-        voltage = create.battery_voltage(self.battery, charge=charge, current=current)
-        voltage = voltage + self.battery.voltage_noise_sd * noise[1]
+        charge = create.battery_charge(p.battery, charge=ps.charge, current=current, dt=self.dt)
+        voltage = create.battery_voltage(p.battery, charge=charge, current=current)
+        voltage = voltage + p.battery.voltage_noise_sd * noise[1]
         distance, angle = create.wheel_distance_angle(
-            v_left, v_right, wheel_base=self.body.wheel_base, dt=moved * self.dt
+            v_left, v_right, wheel_base=p.wheel_base, dt=moved * self.dt
         )
         wall_range = cam.range_sensor(ps.pose[:2], ps.pose[2], _WALL_SENSOR_ANGLE, self._walls)
         image = self._render(ps.pose)
-        if self.noise is not None:
+        if p.noise is not None:
             key, k_camera = jax.random.split(key)
             image = cam.add_noise(
                 k_camera,
                 image,
                 self._noise_field,
-                pixel_sd=self.noise.pixel_sd,
-                gain_sd=self.noise.gain_sd,
+                pixel_sd=p.noise.pixel_sd,
+                gain_sd=p.noise.gain_sd,
             )
-            current = quantize(current, self.noise.current_resolution)
+            current = quantize(current, p.noise.current_resolution)
         obs = {
             "image": image,
             "bump": bump,
-            "wall": wall_range - self.body.radius < _WALL_SENSOR_RANGE,
+            "wall": wall_range - p.radius < _WALL_SENSOR_RANGE,
             "distance": jnp.asarray(distance, jnp.float32),
             "angle": jnp.asarray(angle, jnp.float32),
             "current": jnp.asarray(current, jnp.float32),

@@ -375,3 +375,52 @@ def test_noise_comes_from_the_worlds_key():
 def test_too_long_a_step_is_refused():
     with pytest.raises(ValueError, match=r"dt must be in \(0, 0.085\] s for the create"):
         envs.Pen(camera=SMALL, dt=0.5)
+
+
+# --- world parameters as a pytree -----------------------------------------------------------------
+
+
+def test_world_params_default_to_the_worlds_own_and_a_step_vmaps_over_them():
+    state = reset_pen(KEY)
+    spin = jnp.array([-0.2, 0.2], jnp.float32)
+    p = PEN.default_params
+    assert p.radius == PEN.body.radius and p.battery == PEN.battery and p.noise is None
+    # given explicitly (as constants) they are the same program's numbers
+    same = jax.jit(lambda s, a: PEN.step(s, a, PEN.default_params))(state, spin)
+    for a, b in zip(jax.tree.leaves(same), jax.tree.leaves(step_pen(state, spin)), strict=True):
+        np.testing.assert_array_equal(a, b)
+    # three bodies and three batteries in one vmapped step: the odometry's angle is
+    # (v_r − v_l) / b · dt for each wheel base, the spin's current the battery's rotate draw
+    bases = np.array([0.20, 0.26, 0.30], np.float32)
+    rotate = np.array([500.0, 900.0, 1300.0], np.float32)
+    batch = PEN.params(
+        wheel_base=bases, battery=PEN.battery.replace(rotate=rotate, noise_sd=np.zeros(3))
+    )
+    out = jax.jit(jax.vmap(PEN.step, in_axes=(None, None, 0)))(state, spin, batch)
+    np.testing.assert_allclose(out.obs["angle"], 0.4 / bases * PEN.dt, rtol=1e-5)
+    for i, r in enumerate(rotate):  # the battery model's current for each battery's draw
+        quiet = PEN.battery.replace(rotate=float(r), noise_sd=0.0)
+        want = envs.create.battery_current(
+            quiet, v_left=-0.2, v_right=0.2, payload=0.0, blocked=0.0, noise=0.0
+        )
+        np.testing.assert_allclose(out.obs["current"][i], want, rtol=1e-6)
+    assert np.all(np.diff(np.asarray(out.obs["current"])) < 0)  # more draw: more negative
+    # a lower speed limit clips the command
+    slow = PEN.params(max_speed=0.1)
+    fast = jax.jit(lambda s, a, q: PEN.step(s, a, q))(state, jnp.array([0.5, 0.5]), slow)
+    np.testing.assert_allclose(fast.obs["velocity"], [0.1, 0.1])
+
+
+def test_world_params_that_would_break_the_world_are_refused_with_what_is_allowed():
+    with pytest.raises(ValueError, match=r"unknown world parameters \['mass'\]; allowed"):
+        PEN.params(mass=3.0)
+    with pytest.raises(ValueError, match="could cross a wall in one step"):
+        PEN.params(max_speed=np.array([0.5, 2.0]))  # 4 · 2 m/s · 30 ms > the 0.17 m radius
+    with pytest.raises(ValueError, match="must be positive"):
+        PEN.params(wheel_base=0.0)
+    with pytest.raises(ValueError, match="built without sensor noise"):
+        PEN.params(noise=envs.SensorNoise())
+    noisy = envs.Pen(camera=SMALL, noise=envs.SensorNoise())
+    assert noisy.params(noise=envs.SensorNoise(pixel_sd=0.0)).noise.pixel_sd == 0.0
+    with pytest.raises(ValueError, match="built with it"):
+        noisy.params(noise=None)
