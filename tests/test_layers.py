@@ -20,10 +20,11 @@ ALLOWED = {
     "reference": {"reference"},
     "config": set(),
     "log": set(),
+    "interrupts": set(),  # Ctrl-C and SIGTERM that a garbage collection cannot swallow
     "models": {"core", "config"},
     "envs": {"core", "config"},
     "agents": {"core", "models", "config"},
-    "robot": {"core", "agents", "envs", "config", "log"},  # envs: the fake Create's world
+    "robot": {"core", "agents", "envs", "config", "log", "interrupts"},  # envs: the fake's world
     "experiments": {"core", "models", "envs", "agents", "reference", "config", "log"},
 }
 ALLOWED["cli"] = set(ALLOWED) | {"compile_cache"}

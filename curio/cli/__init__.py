@@ -88,10 +88,12 @@ def main(argv: list[str] | None = None) -> int:
             print(f"curio {args.command}: {err}", file=sys.stderr)
             return 2
     from curio import compile_cache
+    from curio.interrupts import Interrupts
 
-    compile_cache.enable(disabled=args.no_compile_cache)
     try:
-        return args.run(args)
+        with Interrupts():  # Ctrl-C and SIGTERM interrupt, even inside a garbage collection
+            compile_cache.enable(disabled=args.no_compile_cache)  # imports jax: seconds
+            return args.run(args)
     except KeyboardInterrupt:  # Ctrl-C: one line, not the traceback of whatever it stopped
         print(
             f"\ncurio {args.command}: interrupted{_AFTER_CTRL_C.get(args.command, '')}",

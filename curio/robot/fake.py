@@ -406,13 +406,16 @@ def spawn(
     ).strip()
     env.setdefault("JAX_PLATFORMS", "cpu")
 
-    def fail(message):
+    def clean_up():
         with contextlib.suppress(Exception):
             process.kill()
             process.wait(2.0)
         shm.close()
         shm.unlink()
         shutil.rmtree(tmpdir, ignore_errors=True)
+
+    def fail(message):
+        clean_up()
         raise RuntimeError(message)
 
     try:
@@ -426,7 +429,12 @@ def spawn(
     finally:
         os.close(write_fd)
     records = _Records(read_fd)
-    if not records.ready.wait(READY_TIMEOUT_S):
+    try:
+        started = records.ready.wait(READY_TIMEOUT_S)
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM while it starts: nothing of it is left
+        clean_up()
+        raise
+    if not started:
         fail(f"the fake Create did not start in {READY_TIMEOUT_S:.0f} s")
     if records.t0 is None:
         process.wait(5.0)

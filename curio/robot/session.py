@@ -17,6 +17,7 @@ import shutil
 import sys
 from typing import Any
 
+from curio.interrupts import Interrupts
 from curio.robot.faults import FAULT_KINDS
 
 __all__ = [
@@ -340,7 +341,9 @@ def run(
     config_text = config_path.read_text()
     _prepare_out(out, overwrite)
     try:
-        with StartSignals() as start_signals:
+        # SIGINT and SIGTERM while it starts (the fake, the driver, the agent's compile: seconds)
+        # end it with one line and nothing left, until the loop handles them itself
+        with Interrupts() as start_signals:
             return _run_prepared(
                 start_signals=start_signals,
                 port=port,
@@ -367,78 +370,6 @@ def run(
             # would block a retry: what it wrote goes (a run that had cycles keeps its log)
             _clean_failed(out)
         raise
-
-
-class StartSignals:
-    """SIGINT and SIGTERM while `curio robot` starts, before its loop handles them itself.
-
-    Starting takes seconds (the fake Create, the driver, the agent's compile). Without this a
-    SIGTERM then killed the command outright (no cleanup, its shared memory left to the
-    resource tracker), and a Ctrl-C handled inside one of JAX's garbage-collection callbacks
-    was swallowed there ("Exception ignored in _xla_gc_callback") and the run went on. Here
-    either signal is remembered and raises KeyboardInterrupt where the command is, except
-    inside a garbage collection, where a raise would be swallowed: `check()` at the next step
-    of the start raises it then. `release()` hands the signals back just before the loop
-    installs its own. The driver holds the wheels throughout: nothing drives before the
-    loop's first cycle.
-
-    A no-op off the main thread (signals can only be handled there).
-    """
-
-    def __init__(self) -> None:
-        self.signalled: int | None = None
-        self._previous: dict = {}
-        self._collecting = False
-
-    def __enter__(self) -> StartSignals:
-        import gc
-        import signal
-        import threading
-
-        if threading.current_thread() is threading.main_thread():
-            # a collection is bracketed by the first callback's "start" and the last's "stop"
-            gc.callbacks.insert(0, self._gc_first)
-            gc.callbacks.append(self._gc_last)
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                self._previous[sig] = signal.signal(sig, self._on_signal)
-        return self
-
-    def _gc_first(self, phase, info) -> None:
-        if phase == "start":
-            self._collecting = True
-
-    def _gc_last(self, phase, info) -> None:
-        if phase == "stop":
-            self._collecting = False
-
-    def _on_signal(self, signum, frame) -> None:
-        self.signalled = signum
-        if not self._collecting:
-            raise KeyboardInterrupt
-
-    def check(self) -> None:
-        """Raise KeyboardInterrupt if a signal came (one that came inside a collection)."""
-        if self.signalled is not None:
-            raise KeyboardInterrupt
-
-    def release(self) -> None:
-        """Give SIGINT and SIGTERM back their handlers from before (the loop takes them over)."""
-        self._restore()
-        self.check()
-
-    def __exit__(self, *exc) -> None:
-        self._restore()
-
-    def _restore(self) -> None:
-        import gc
-        import signal
-
-        for sig, handler in self._previous.items():
-            signal.signal(sig, handler)
-        self._previous = {}
-        for callback in (self._gc_first, self._gc_last):
-            if callback in gc.callbacks:
-                gc.callbacks.remove(callback)
 
 
 def _clean_failed(out: pathlib.Path) -> None:
@@ -473,7 +404,7 @@ def _run_prepared(
     run_dir=None,
     pretrained=None,
     fake_fov=None,
-    start_signals: StartSignals | None = None,
+    start_signals: Interrupts | None = None,
 ) -> int:
     import json
     import time

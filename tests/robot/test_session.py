@@ -351,33 +351,3 @@ def test_the_live_view_redraws_a_line_on_a_terminal_and_prints_lines_otherwise()
     view.draw()
     view.draw()
     assert plain.text.count("\n") == 2 and "\r" not in plain.text
-
-
-def test_a_signal_while_starting_interrupts_and_one_inside_a_collection_is_kept_for_check():
-    import gc
-
-    before = signal.getsignal(signal.SIGTERM)
-    with pytest.raises(KeyboardInterrupt), session.StartSignals():
-        os.kill(os.getpid(), signal.SIGTERM)  # a SIGTERM used to kill the command outright
-        time.sleep(1.0)
-    assert signal.getsignal(signal.SIGTERM) is before
-    # inside a collection a raise is swallowed ("Exception ignored in ... gc callback"), so
-    # the handler only remembers it there, and the start's next check raises it
-    sent = []
-
-    def during_collection(phase, info):
-        if phase == "start" and not sent:
-            sent.append(True)
-            os.kill(os.getpid(), signal.SIGINT)
-
-    with session.StartSignals() as start:
-        gc.callbacks.append(during_collection)  # between StartSignals' first and last
-        try:
-            gc.collect()
-        finally:
-            gc.callbacks.remove(during_collection)
-        assert sent and start.signalled == signal.SIGINT
-        with pytest.raises(KeyboardInterrupt):
-            start.check()
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
-    assert start._gc_first not in gc.callbacks and start._gc_last not in gc.callbacks
