@@ -1,17 +1,19 @@
-"""Ctrl-C and SIGTERM that always interrupt, even during a garbage collection.
+"""Ctrl-C and SIGTERM that always interrupt, even when they land in a callback Python runs for
+itself.
 
 Python runs a signal handler at the next bytecode of the main thread, and that bytecode may be
-inside a garbage-collection callback (JAX registers one): an exception raised there is
-swallowed ("Exception ignored in: <function _xla_gc_callback ...>"), and the program goes on
-as if Ctrl-C had never been pressed. Measured on `curio robot`: a Ctrl-C during the agent's
-compile was lost that way and the run went on for its whole duration.
+inside a callback that the interpreter calls on its own: a garbage-collection callback (JAX
+registers one), a weak reference's callback, a `__del__`. An exception raised there cannot
+propagate: Python hands it to `sys.unraisablehook` ("Exception ignored in: <function
+_xla_gc_callback ...>") and the program goes on as if Ctrl-C had never been pressed. Measured
+on `curio robot`: a Ctrl-C during the agent's compile was lost that way, and the run went on
+for its whole duration.
 
-`Interrupts` turns SIGINT and SIGTERM into KeyboardInterrupt where the program is. A signal
-handled inside a garbage-collection callback (the interrupted frame, or one of its callers, is
-one of `gc.callbacks`) is remembered and delivered again 5 ms later (`_thread.interrupt_main`
-from a short-lived timer thread; a re-delivery from the callback itself would land in it
-again), until it lands outside one. `check()` raises it too, for code that wants to be sure at
-a given point.
+`Interrupts` turns SIGINT and SIGTERM into KeyboardInterrupt where the program is, and while it
+is active it watches `sys.unraisablehook`: its own KeyboardInterrupt arriving there (swallowed)
+is delivered again 5 ms later (`_thread.interrupt_main` from a short-lived timer thread; a
+re-delivery from inside the callback would land in it again), until it lands where it can
+propagate. `check()` raises it too, for code that wants to be sure at a given point.
 
 Example:
   >>> with Interrupts() as interrupts:
@@ -22,15 +24,16 @@ Example:
 from __future__ import annotations
 
 import _thread
-import gc
 import signal
+import sys
 import threading
 
 __all__ = ["Interrupts"]
 
 
 class Interrupts:
-    """A context in which SIGINT and SIGTERM raise KeyboardInterrupt, never inside a collection.
+    """A context in which SIGINT and SIGTERM raise KeyboardInterrupt, and one that Python
+    swallowed (`sys.unraisablehook`) is delivered again.
 
     A no-op off the main thread (signals can only be handled there). On exit, or at
     `release()`, the handlers from before are back.
@@ -43,11 +46,14 @@ class Interrupts:
         self.signalled: int | None = None
         self._signals = signals
         self._previous: dict = {}
+        self._previous_hook = None
 
     def __enter__(self) -> Interrupts:
         if threading.current_thread() is threading.main_thread():
             for sig in self._signals:
                 self._previous[sig] = signal.signal(sig, self._on_signal)
+            self._previous_hook = sys.unraisablehook
+            sys.unraisablehook = self._on_unraisable
         return self
 
     def __exit__(self, *exc) -> None:
@@ -67,28 +73,21 @@ class Interrupts:
 
     def _on_signal(self, signum, frame) -> None:
         self.signalled = signum
-        if _in_gc_callback(frame):
-            # raised here it would be swallowed: again in a moment, after the collection (a
-            # signal whose handler is the default by then is not delivered at all)
-            threading.Timer(0.005, _thread.interrupt_main, (signum,)).start()
-            return
         raise KeyboardInterrupt
+
+    def _on_unraisable(self, unraisable) -> None:
+        if isinstance(unraisable.exc_value, KeyboardInterrupt) and self.signalled is not None:
+            # swallowed where it was raised: again in a moment, somewhere it can propagate (a
+            # signal whose handler is the default by then is not delivered at all)
+            threading.Timer(0.005, _thread.interrupt_main, (self.signalled,)).start()
+            return
+        (self._previous_hook or sys.__unraisablehook__)(unraisable)
 
     def _restore(self) -> None:
         for sig, handler in self._previous.items():
             signal.signal(sig, handler)
         self._previous = {}
-
-
-def _in_gc_callback(frame) -> bool:
-    """Whether `frame` or one of its callers is a garbage-collection callback's."""
-    codes = set()
-    for callback in gc.callbacks:
-        code = getattr(getattr(callback, "__func__", callback), "__code__", None)
-        if code is not None:
-            codes.add(code)
-    while frame is not None:
-        if frame.f_code in codes:
-            return True
-        frame = frame.f_back
-    return False
+        if self._previous_hook is not None:
+            if sys.unraisablehook == self._on_unraisable:
+                sys.unraisablehook = self._previous_hook
+            self._previous_hook = None

@@ -1,4 +1,4 @@
-"""Ctrl-C and SIGTERM interrupt, even when they arrive inside a garbage collection."""
+"""Ctrl-C and SIGTERM interrupt, even when they land where Python swallows exceptions."""
 
 from __future__ import annotations
 
@@ -42,7 +42,7 @@ def test_a_signal_inside_a_collection_is_not_swallowed_but_raised_after_it(sig):
         gc.callbacks.append(during_collection)  # as JAX's: a signal handled inside it
         try:
             gc.collect()
-            assert sent and interrupts.signalled == sig  # remembered, not raised in the collection
+            assert sent and interrupts.signalled == sig  # swallowed there, and remembered
             reached.append("after the collection")
             deadline = time.monotonic() + 5.0
             while time.monotonic() < deadline:  # the re-delivery comes within milliseconds
@@ -64,3 +64,22 @@ def test_release_hands_the_signals_back_and_says_if_one_came():
         interrupts.signalled = signal.SIGINT  # as the handler records one
         with pytest.raises(KeyboardInterrupt):
             interrupts.release()
+
+
+def test_a_signal_swallowed_in_a_weak_reference_callback_is_raised_after_it():
+    import weakref
+
+    class Thing:
+        pass
+
+    reached = []
+    with pytest.raises(KeyboardInterrupt), Interrupts():
+        thing = Thing()
+        ref = weakref.ref(thing, lambda _: os.kill(os.getpid(), signal.SIGINT))
+        del thing  # the callback runs now, and Python swallows what it raises
+        reached.append("after the callback")
+        deadline = time.monotonic() + 5.0
+        while time.monotonic() < deadline:
+            time.sleep(0.001)
+        reached.append("never")
+    assert reached == ["after the callback"] and ref() is None
