@@ -254,13 +254,7 @@ class CreateWorld(Env):
             params = jax.tree.map(
                 lambda leaf: np.broadcast_to(np.asarray(leaf, np.float32), (n,)), params
             )
-        if (params.noise is None) != (self.noise is None):
-            raise ValueError(
-                "noise: this world was built "
-                + ("without sensor noise (noise=None)" if self.noise is None else "with it")
-                + "; build it with noise= to change whether it has any, and give SensorNoise "
-                "values here only to a world that has noise"
-            )
+        self._check_noise(params)
         radius, speed = np.asarray(params.radius), np.asarray(params.max_speed)
         wheel_base = np.asarray(params.wheel_base)
         if np.any(radius <= 0) or np.any(speed <= 0) or np.any(wheel_base <= 0):
@@ -275,9 +269,18 @@ class CreateWorld(Env):
     def _resolve(self, params: WorldParams | None) -> WorldParams:
         if params is None:
             return self.default_params
-        if (params.noise is None) != (self.noise is None):
-            raise ValueError("params.noise must be None exactly where the world's noise is")
+        self._check_noise(params)
         return params
+
+    def _check_noise(self, params: WorldParams) -> None:
+        """Whether a world draws sensor noise is fixed when it is built; params only set values."""
+        if (params.noise is None) != (self.noise is None):
+            raise ValueError(
+                "noise: this world was built "
+                + ("without sensor noise (noise=None)" if self.noise is None else "with it")
+                + "; build it with noise= to change whether it has any, and give SensorNoise "
+                "values here only to a world that has noise"
+            )
 
     # --- brax Env API ---------------------------------------------------------------------------
 

@@ -404,7 +404,7 @@ def _run_prepared(
     run_dir=None,
     pretrained=None,
     fake_fov=None,
-    start_signals: Interrupts | None = None,
+    start_signals: Interrupts,
 ) -> int:
     import json
     import time
@@ -458,8 +458,7 @@ def _run_prepared(
                 fov=fake_fov,
             )
             port = handle.port
-        if start_signals is not None:
-            start_signals.check()
+        start_signals.check()
         size = (rc.image_height, rc.image_width)
         if camera == "fake":
             cam = handle.camera()
@@ -616,8 +615,7 @@ def _run_prepared(
             file=err,
         )
         loop.warm()
-        if start_signals is not None:
-            start_signals.check()  # a Ctrl-C during the compile, if JAX swallowed its raise
+        start_signals.check()  # a Ctrl-C during the compile, if something caught its raise
         view = view and not teleop  # the live view shows the agent's predictions
         if view:
             live = View(
@@ -639,8 +637,7 @@ def _run_prepared(
         injector = _Injector(handle, plan)
         acker = _Acker(link, err, keys_from_terminal=view and sys.stdin.isatty())
         try:
-            if start_signals is not None:
-                start_signals.release()  # the loop handles SIGINT and SIGTERM from here
+            start_signals.release()  # the loop handles SIGINT and SIGTERM from here
             injector.start()
             acker.start()
             loop.run(duration)
