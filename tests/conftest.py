@@ -48,28 +48,3 @@ if os.environ.get("CURIO_TEST_JAX_CACHE", "1") != "0":
     for _name, _value in _settings.items():
         jax.config.update(_name, _value)
         os.environ[_name.upper()] = str(_value)  # for child processes' JAX
-
-# The suite's longest modules, longest first (seconds of one process's time in `make test`'s
-# --durations output on a 2-core machine). pytest-xdist hands whole modules (--dist loadfile) to
-# whichever process is free, in collection order (`make test` passes --no-loadscope-reorder,
-# else it orders them by their number of tests): a long module handed out last keeps one core
-# busy while the other has nothing left, so the long ones go first and the short ones fill in.
-# A module not named here keeps its place in the collection.
-LONGEST_FIRST = (
-    "tests/robot/test_session.py",  # 131 s: curio robot end to end, every fault, seed B's agent
-    "tests/experiments/test_rooms.py",  # 97 s
-    "tests/envs/test_worlds.py",  # 78 s
-    "tests/core/test_fast_horde.py",  # 61 s
-    "tests/experiments/test_surprise.py",  # 60 s
-    "tests/models/test_models.py",  # 56 s
-    "tests/experiments/test_replay.py",  # 47 s
-    "tests/core/test_horde.py",  # 36 s
-    "tests/core/test_behavior.py",  # 36 s
-    "tests/robot/test_driver.py",  # 33 s
-    "tests/robot/test_teleop.py",  # 29 s
-)
-
-
-def pytest_collection_modifyitems(config, items):
-    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
-    items.sort(key=lambda item: rank.get(item.nodeid.split("::")[0], len(LONGEST_FIRST)))
