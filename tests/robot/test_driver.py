@@ -167,8 +167,10 @@ def test_an_agent_hung_with_the_gil_held_is_latched_by_the_driver(robot):
     out, _ = agent.communicate(timeout=60)
     lines = [json.loads(line) for line in out.splitlines()]
     hang = next(line for line in lines if "hang" in line)
-    # the GIL was held: the agent's ticker thread (one tick a millisecond) did not run
-    assert hang["ticks_during"] <= 2
+    # the ticker ran before the hang (it would tick ~400 times in the hang's interior with
+    # the GIL released), and did not run inside it: the GIL was held
+    assert hang["ticks_before"] > 0
+    assert hang["ticks_inside"] == 0
     t_stop = first_zero_after(robot, hang["hang"])
     assert t_stop is not None and t_stop < hang["back"]  # stopped while the agent was hung
     stops = next(line for line in lines if "stops" in line)["stops"]
