@@ -16,6 +16,10 @@ and a control run each) and is summarised by how many seeds each of the paper's 
   at a wall `[agent] curious_turns_away`: the curious forward policy pushes at a wall it bumps
             for the rest of its k-block ("push", paper-literal) or turns away as the non-reactive
             behaviour does ("turn away")
+  load      `[run] payload_kg`: the paper's 5 lb (2.3 kg), or none: a null cell, the same runs
+            with nothing changed at the payload's time, which says how often each claim "holds"
+            when there is no load to be surprised by (a claim that holds there as often as with
+            the load does not measure the load)
 
 Usage:
   python scripts/surprise_ablation.py --seeds 10 --markdown docs/surprise_ablation.md
@@ -50,6 +54,7 @@ READINGS = (
     "surprise_from",
     "current_scale",
     "turn_away",
+    "payload_kg",
 )
 CELLS = {
     "main-before": dict(
@@ -111,6 +116,17 @@ CELLS = {
         surprise_from=1.0,
         turn_away=True,
     ),
+    # the shipped cell with no load at all: what each claim's measure gives by chance
+    "noise+signed+others+from1+turn+noload": dict(
+        on_policy=True,
+        unsigned=False,
+        draw=True,
+        others=True,
+        noise=True,
+        surprise_from=1.0,
+        turn_away=True,
+        payload_kg=0.0,
+    ),
     "literal+from1+turn": dict(
         on_policy=False,
         unsigned=False,
@@ -132,6 +148,7 @@ def describe(cell) -> dict[str, str]:
         "Z from": f"{cell['surprise_from']:g} min" if cell["surprise_from"] else "0",
         "range": f"{cell.get('current_scale', 1500.0):g} mA",
         "at a wall": "turn away" if cell.get("turn_away") else "push",
+        "load": f"{cell.get('payload_kg', 2.3):g} kg",
     }
 
 
@@ -146,13 +163,17 @@ def configure(base: surprise.SurpriseConfig, cell) -> surprise.SurpriseConfig:
         curious_turns_away=cell.get("turn_away", False),
     )
     world = dataclasses.replace(base.world, sensor_noise=cell["noise"])
-    run = dataclasses.replace(base.run, surprise_from_minutes=cell["surprise_from"])
+    run = dataclasses.replace(
+        base.run,
+        surprise_from_minutes=cell["surprise_from"],
+        payload_kg=cell.get("payload_kg", base.run.payload_kg),
+    )
     return dataclasses.replace(base, agent=agent, world=world, run=run)
 
 
 def table(results: dict[str, dict], seeds: int) -> str:
     claims = list(sm.CLAIMS)
-    head = ["cell", "Z steps", "sign", "pick", "noise", "Z from", "range", "at a wall", *claims]
+    head = ["cell", *describe(CELLS[next(iter(CELLS))]), *claims]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for name, result in results.items():
         d = describe(CELLS[name])
