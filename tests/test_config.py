@@ -70,20 +70,29 @@ def test_the_command_resolves_config_names_and_says_what_is_shipped(capsys):
     assert "surprise_pen" in err and len(err.strip().splitlines()) == 1
 
 
-def test_without_brax_the_worlds_and_the_command_say_what_to_install(tmp_path):
-    config = tmp_path / "tiny.toml"
-    config.write_text("[run]\nnonreactive_minutes = 0.01\ncurious_minutes = 0.01\n")
+def test_without_brax_the_worlds_step_and_join_brax_once_it_is_imported():
+    # the worlds are pure JAX (curio.envs.base has brax's Env and State): brax is for brax's
+    # own trainers, whose wrappers say what to install. Imported later, brax finds the worlds
+    # in its registry and takes them as its Envs, and MJX's Warp lines stay unprinted
     code = (
         "import sys; sys.modules['brax'] = None\n"  # as if brax were not installed
-        "try:\n    import curio.envs\nexcept ModuleNotFoundError as err:\n"
-        "    print('envs:', err.name, err)\n"
-        "from curio import cli\n"
-        f"sys.exit(cli.main(['surprise', '--config', {str(config)!r}, '--out', {str(tmp_path)!r}]))"
+        "import jax, jax.numpy as jnp\n"
+        "from curio import envs\n"
+        "env = envs.Rooms(fixed_start=True)\n"
+        "state = env.step(env.reset(jax.random.PRNGKey(0)), jnp.array([0.2, 0.2]))\n"
+        "print('stepped', state.obs['image'].shape, float(state.obs['distance']) > 0)\n"
+        "try:\n    import curio.envs.wrappers\nexcept ModuleNotFoundError as err:\n"
+        "    print('wrappers:', err.name, err)\n"
+        "del sys.modules['brax']\n"  # now brax is installed
+        "import brax.envs\n"
+        "print(type(brax.envs.get_environment('curio_rooms')).__name__,\n"
+        "      isinstance(envs.Pen(), brax.envs.Env))\n"
     )
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
-    assert run.returncode == 2, run.stderr
-    assert "envs: brax curio.envs (the simulated worlds) needs brax" in run.stdout
-    assert run.stderr.strip().splitlines() == [
-        "curio surprise: brax is not installed; pip install curio-robot installs it "
-        "(or: pip install 'brax>=0.14,<0.15')"
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.splitlines() == [
+        "stepped (64, 64, 1) True",
+        "wrappers: brax curio.envs.wrappers (curio's worlds for brax's trainers) needs brax, "
+        "a dependency of curio-robot: pip install curio-robot, or pip install 'brax>=0.14,<0.15'",
+        "Rooms True",
     ]

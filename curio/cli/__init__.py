@@ -115,7 +115,6 @@ _AFTER_CTRL_C = {
 
 # what to install for a module that an optional part of curio needs
 _NEEDS = {
-    "brax": "pip install curio-robot installs it (or: pip install 'brax>=0.14,<0.15')",
     "serial": "pip install 'curio-robot[robot]'",
     "cv2": "pip install 'curio-robot[robot]'",
     "numba": "pip install 'curio-robot[replay]'",

@@ -6,13 +6,13 @@
     state = env.reset(jax.random.PRNGKey(0))
     state = env.step(state, jnp.array([0.2, 0.2]))   # Drive Direct [left, right] in m/s
 
-Both are registered with brax as "curio_pen" and "curio_rooms" (`brax.envs.get_environment`).
+Both are registered with brax as "curio_pen" and "curio_rooms" (`brax.envs.get_environment`),
+and are `brax.envs.Env`s, once brax is imported: `import curio.envs` itself does not import
+brax (4–6 s), whose physics the worlds do not use (`curio.envs.base`, `curio.envs._brax`).
 """
 
-from curio.envs import camera, create, geometry
-
-# before the worlds, which import brax: MJX's Warp lines dropped, a missing brax one clear line
-from curio.envs._brax import brax_envs as _brax_envs
+from curio.envs import _brax, camera, create, geometry
+from curio.envs.base import Env, State
 from curio.envs.camera import PEN_CAMERA, ROOMS_CAMERA, Camera, WallSet
 from curio.envs.create import CREATE, CREATE2, BatteryParams, Body
 from curio.envs.pen import Pen
@@ -29,10 +29,12 @@ __all__ = [
     "Camera",
     "CreateState",
     "CreateWorld",
+    "Env",
     "Layout",
     "Pen",
     "Rooms",
     "SensorNoise",
+    "State",
     "WallSet",
     "WorldParams",
     "camera",
@@ -40,5 +42,4 @@ __all__ = [
     "geometry",
 ]
 
-_brax_envs.register_environment("curio_pen", Pen)
-_brax_envs.register_environment("curio_rooms", Rooms)
+_brax.install()  # registered with brax now if it is imported, else when it is

@@ -14,11 +14,11 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
-from brax.envs.base import Env, State
 from flax import struct
 
 from curio.envs import camera as cam
 from curio.envs import create
+from curio.envs.base import Env, State
 from curio.envs.geometry import (
     arc_point,
     closest_points,

@@ -24,9 +24,20 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
-from brax.envs.base import State, Wrapper
 
 from curio.envs.world import CreateWorld
+
+try:
+    from brax.envs.base import State, Wrapper
+except ModuleNotFoundError as _err:
+    if (_err.name or "").split(".")[0] != "brax":
+        raise
+    # one line that says what to install, rather than a traceback that ends in brax's name
+    raise ModuleNotFoundError(
+        "curio.envs.wrappers (curio's worlds for brax's trainers) needs brax, a dependency of "
+        "curio-robot: pip install curio-robot, or pip install 'brax>=0.14,<0.15'",
+        name="brax",
+    ) from None
 
 __all__ = ["REWARDS", "STATE_FIELDS", "ForBraxTraining"]
 
