@@ -13,11 +13,8 @@ $(STAMP): pyproject.toml
 	@echo "make: installing curio-robot (editable) and its dependencies into $(VENV): jax, flax, brax,"
 	@echo "      OpenCV, numba and the rest, several hundred MB on a first install"
 	@# uv installs the same pinned set as pip in about a tenth of the time (12 s against 85 s in a
-	@# fresh clone, BENCHMARKS.md); where uv cannot be had or cannot reach the index, pip does it.
-	@# --compile-bytecode writes every package's .pyc now, as pip does by default: where Python
-	@# may not write them itself (PYTHONDONTWRITEBYTECODE, a read-only venv) every process would
-	@# otherwise compile jax's, flax's and scipy's source again (2.5 s of a 4.9 s import)
-	@if [ -z "$(CURIO_PIP)" ] && $(BIN)/python -m pip install --quiet uv && $(BIN)/uv pip install --compile-bytecode --python $(BIN)/python -e '.[dev,robot,replay]'; then \
+	@# fresh clone, BENCHMARKS.md); where uv cannot be had or cannot reach the index, pip does it
+	@if [ -z "$(CURIO_PIP)" ] && $(BIN)/python -m pip install --quiet uv && $(BIN)/uv pip install --python $(BIN)/python -e '.[dev,robot,replay]'; then \
 	  echo "make: installed with uv (make CURIO_PIP=1 ... installs with pip instead)"; \
 	else \
 	  [ -n "$(CURIO_PIP)" ] || echo "make: uv did not install; installing with pip instead (minutes)"; \
@@ -38,8 +35,6 @@ known-answers: $(STAMP)
 TEST_WORKERS ?= 2
 
 test: $(STAMP) lint
-	@# curio's own .pyc too (an editable install's source is the clone's), for the same reason
-	@$(BIN)/python -m compileall -q curio
 	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile --durations=20
 
 test-slow: $(STAMP)  ## the suite with its long checks (CURIO_SLOW=1): full-length runs, the wheel install
