@@ -329,7 +329,10 @@ def run(
         )
     if teleop and keys is None and not sys.stdin.isatty():
         raise ValueError("--teleop reads keys from a terminal, and stdin is not one")
-    config_path = pathlib.Path(config_path if config_path is not None else DEFAULT_CONFIGS[agent])
+    from curio.config import find_config
+
+    # a path, a shipped config's name, or configs/NAME.toml from any directory (the default)
+    config_path = find_config(config_path if config_path is not None else DEFAULT_CONFIGS[agent])
     config = load_config(config_path, agent)
     pretrained = fake_fov = None
     if run_dir is not None:

@@ -54,6 +54,27 @@ def test_arguments_are_checked_before_anything_starts(tmp_path, capsys):
     assert not (out / "log").exists()  # nothing started, nothing written
 
 
+def test_the_default_and_shipped_configs_are_found_from_any_directory(tmp_path, monkeypatch):
+    # a user outside the clone (or with curio installed from a wheel) has no configs/ of their
+    # own: each agent's default, a shipped name and configs/NAME.toml all mean the shipped file
+    monkeypatch.chdir(tmp_path)
+    seen = []
+    monkeypatch.setattr(session, "_prepare_out", lambda out, overwrite: seen.append(out))
+    monkeypatch.setattr(session, "_run_prepared", lambda **kw: seen.append(kw["config"]) or 0)
+    for config, agent in [
+        (None, "surprise"),
+        (None, "rooms"),
+        ("robot_rooms", "rooms"),
+        ("configs/robot_create.toml", "surprise"),
+    ]:
+        seen.clear()
+        code = session.run(port="fake", out=tmp_path / "run", config_path=config, agent=agent)
+        assert code == 0 and len(seen) == 2, (config, agent)
+        assert seen[1] == session.load_config(
+            session.DEFAULT_CONFIGS[agent].replace("configs/", str(ROOT / "configs") + "/"), agent
+        )
+
+
 def test_out_on_a_file_is_a_clear_error_and_a_failed_start_leaves_nothing(tmp_path, capsys):
     (tmp_path / "file").write_text("mine")
     for out in (tmp_path / "file", tmp_path / "file" / "run"):
