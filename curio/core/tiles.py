@@ -265,6 +265,21 @@ class UniformTiler:
 # Tiles of randomly chosen pixels.
 
 
+@functools.partial(jax.jit, static_argnums=(1, 2, 3, 4))
+def _draw_pixels(key, height: int, width: int, num_channels: int, num_pixels: int):
+    """`PixelTiler.create`'s draw, one compiled program (integers only: the same draw as op by
+    op, which compiled a program for each of its dozen operations, about a second in all)."""
+    key_pixels, key_channels = jax.random.split(key)
+    positions = jax.random.choice(
+        key_pixels, height * width, (num_pixels,), replace=False
+    ).astype(jnp.int32)
+    if num_channels == 1:
+        channels = jnp.zeros((num_pixels,), jnp.int32)
+    else:
+        channels = jax.random.randint(key_channels, (num_pixels,), 0, num_channels + 1)
+    return positions // width, positions % width, channels.astype(jnp.int32)
+
+
 @functools.partial(
     jax.tree_util.register_dataclass,
     data_fields=["rows", "cols", "channels"],
@@ -380,18 +395,11 @@ class PixelTiler:
         if num_channels not in (1, 3) or isinstance(num_channels, bool):
             raise ValueError(f"num_channels must be 1 (grey) or 3 (RGB), got {num_channels}")
         _check_int("num_pixels", num_pixels, 1, height * width)
-        key_pixels, key_channels = jax.random.split(key)
-        positions = jax.random.choice(
-            key_pixels, height * width, (num_pixels,), replace=False
-        ).astype(jnp.int32)
-        if num_channels == 1:
-            channels = jnp.zeros((num_pixels,), jnp.int32)
-        else:
-            channels = jax.random.randint(key_channels, (num_pixels,), 0, num_channels + 1)
+        rows, cols, channels = _draw_pixels(key, height, width, num_channels, num_pixels)
         return cls(
-            rows=positions // width,
-            cols=positions % width,
-            channels=channels.astype(jnp.int32),
+            rows=rows,
+            cols=cols,
+            channels=channels,
             height=height,
             width=width,
             num_channels=num_channels,

@@ -39,11 +39,17 @@ def _run(config: AgentConfig):
 
 # pixels = 10: a small tiler for the small frames; k = 60 so two decisions fall inside STEPS
 BASE = AgentConfig(pixels=10, k=60, unsigned_surprise=False, pick_others=True)
-PLAIN = _run(BASE)
-DRAW = _run(dataclasses.replace(BASE, draw_cumulant=True))
+
+
+@functools.cache
+def _runs():
+    """The current's run and the draw's (run on first use: pytest-xdist's every worker imports
+    this module to collect it, and only one runs its tests)."""
+    return _run(BASE), _run(dataclasses.replace(BASE, draw_cumulant=True))
 
 
 def test_the_draw_cumulant_flips_the_rotation_gvfs_delta_prediction_and_z_exactly():
+    PLAIN, DRAW = _runs()
     # up to the first decision both runs take the same actions (they part at step 60)
     same = slice(0, 61)
     np.testing.assert_array_equal(DRAW.delta[same, ROTATION], -PLAIN.delta[same, ROTATION])
@@ -59,6 +65,7 @@ def test_the_draw_cumulant_flips_the_rotation_gvfs_delta_prediction_and_z_exactl
 
 
 def test_the_behaviour_follows_the_flipped_z():
+    PLAIN, DRAW = _runs()
     # 60 steps of rotation learned from w = 0: the draw's error is a large positive Z, the
     # current's a negative one
     tau = BASE.tau
@@ -70,6 +77,7 @@ def test_the_behaviour_follows_the_flipped_z():
 
 
 def test_the_prediction_is_the_horde_prediction_of_this_observation():
+    PLAIN, DRAW = _runs()
     # the rotation GVF predicts the discounted current (negative mA): from 0 towards
     # current / (1 − γ) ≈ −1,650 mA while it rotates; the draw's prediction is its mirror
     p = np.asarray(PLAIN.prediction[:60, ROTATION])
