@@ -270,9 +270,9 @@ def _draw_pixels(key, height: int, width: int, num_channels: int, num_pixels: in
     """`PixelTiler.create`'s draw, one compiled program (integers only: the same draw as op by
     op, which compiled a program for each of its dozen operations, about a second in all)."""
     key_pixels, key_channels = jax.random.split(key)
-    positions = jax.random.choice(
-        key_pixels, height * width, (num_pixels,), replace=False
-    ).astype(jnp.int32)
+    positions = jax.random.choice(key_pixels, height * width, (num_pixels,), replace=False).astype(
+        jnp.int32
+    )
     if num_channels == 1:
         channels = jnp.zeros((num_pixels,), jnp.int32)
     else:
