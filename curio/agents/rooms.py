@@ -40,7 +40,9 @@ from curio.models.learner import Learner, LearnerConfig, LearnerState, TrainInfo
 
 __all__ = [
     "ACTION_NAMES",
+    "CYCLE_LEARNER_FIELDS",
     "IMAGE_SHAPE",
+    "LEARNED_FIELDS",
     "RANGES",
     "Pretrained",
     "RoomsAgent",
@@ -223,6 +225,15 @@ class RoomsState(NamedTuple):
     since: jax.Array
     decisions: jax.Array
     lost: jax.Array
+
+
+# Who writes which of the learner's fields, derived so that a field added to LearnerState lands
+# in exactly one place: a cycle writes these (its RoomsChange carries them and `advance` puts
+# them in); the learner thread's update owns the rest, which `swap` copies from it, and which
+# `acting` may leave out where a cycle does not read them
+CYCLE_LEARNER_FIELDS = ("reward_std", "episodic", "episodic_size")
+LEARNED_FIELDS = tuple(f for f in LearnerState._fields if f not in CYCLE_LEARNER_FIELDS)
+_NOT_READ = ("target_q", "model_opt", "q_opt")  # of LEARNED_FIELDS: what `acting` leaves out
 
 
 class RoomsChange(NamedTuple):
@@ -415,11 +426,7 @@ class RoomsAgent:
         """`state` after a cycle that changed `change` (`cycle`'s first result); pure Python,
         no computation."""
         c = change._asdict()
-        learner = state.learner._replace(
-            reward_std=c.pop("reward_std"),
-            episodic=c.pop("episodic"),
-            episodic_size=c.pop("episodic_size"),
-        )
+        learner = state.learner._replace(**{f: c.pop(f) for f in CYCLE_LEARNER_FIELDS})
         return state._replace(learner=learner, **c)
 
     def acting(self, state: RoomsState) -> RoomsState:
@@ -430,9 +437,7 @@ class RoomsAgent:
         `cycle` this (`curio.robot.loop.make_step(view=agent.acting)`) and keeps the whole
         state for `advance`. `cycle(acting(s), obs, key)` equals `cycle(s, obs, key)`.
         """
-        return state._replace(
-            learner=state.learner._replace(target_q=None, model_opt=None, q_opt=None)
-        )
+        return state._replace(learner=state.learner._replace(**dict.fromkeys(_NOT_READ)))
 
     def cycle(self, state: RoomsState, obs, key) -> tuple[RoomsChange, jax.Array, RoomsInfo]:
         """`act` returning only what a cycle changes (RoomsChange), not the whole state.
@@ -535,13 +540,5 @@ class RoomsAgent:
         replay, speeds and the return's running std (which acting keeps) stay."""
         new = learned.learner
         return state._replace(
-            learner=state.learner._replace(
-                model=new.model,
-                q=new.q,
-                target_q=new.target_q,
-                model_opt=new.model_opt,
-                q_opt=new.q_opt,
-                step=new.step,
-                model_lag=new.model_lag,
-            )
+            learner=state.learner._replace(**{f: getattr(new, f) for f in LEARNED_FIELDS})
         )

@@ -207,3 +207,20 @@ def test_a_cycle_handed_the_acting_view_equals_one_handed_the_whole_state(start)
             np.testing.assert_array_equal(a, b)
         state = AGENT.advance(state, want[0])
     assert int(state.decisions) == 2
+
+
+def test_a_cycle_and_the_learner_write_disjoint_fields_that_cover_the_learner_state():
+    from curio.agents import rooms as rooms_agent
+    from curio.models.learner import LearnerState
+
+    cycle, learned = set(rooms_agent.CYCLE_LEARNER_FIELDS), set(rooms_agent.LEARNED_FIELDS)
+    assert cycle | learned == set(LearnerState._fields) and not cycle & learned
+    # a RoomsChange is the cycle's own fields of RoomsState and the learner's cycle fields
+    change = set(rooms_agent.RoomsChange._fields)
+    assert cycle <= change and change - cycle <= set(rooms_agent.RoomsState._fields) - {"learner"}
+    # acting leaves out only fields the learner thread owns, which swap brings in
+    state = AGENT.init(jax.random.key(0), _obs(0))
+    acting = AGENT.acting(state).learner
+    dropped = {f for f in LearnerState._fields if getattr(acting, f) is None}
+    assert dropped and dropped <= learned
+    assert all(getattr(state.learner, f) is not None for f in dropped)
