@@ -3,12 +3,24 @@
 from __future__ import annotations
 
 import contextlib
+import os
 
+import hypothesis
 import jax
 import jax.monitoring
 import jax.numpy as jnp
 
 _COMPILE_EVENT = "/jax/core/compile/backend_compile_duration"
+
+SLOW = bool(os.environ.get("CURIO_SLOW"))
+
+
+def examples(full: int, ci: int) -> hypothesis.settings:
+    """Hypothesis settings for a property test whose every example costs about a second (a
+    batch of worlds stepped, a float64 reference run): `ci` examples in `make test`, `full`
+    under CURIO_SLOW=1 (`make test-slow`). Each run draws new examples, so CI's runs together
+    still cover what one long run does."""
+    return hypothesis.settings(max_examples=full if SLOW else ci, deadline=None)
 
 
 @contextlib.contextmanager

@@ -5,12 +5,13 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
 from curio import envs
 from curio.envs import camera as cam
 from curio.envs import create
+from tests.helpers import examples
 
 TINY = cam.Camera(height=2, width=2, channels=1)
 WORLDS = {"pen": envs.Pen(camera=TINY), "rooms": envs.Rooms(camera=TINY)}
@@ -89,7 +90,7 @@ def sweep(name, pose, command):
     return np.asarray(moved)[:n], np.asarray(end)[:n]
 
 
-@settings(max_examples=12, deadline=None)
+@examples(full=12, ci=4)
 @given(seed=st.integers(0, 2**31 - 1), name=st.sampled_from(sorted(WORLDS)))
 def test_closed_form_agrees_with_the_bisection_and_no_disc_ends_inside_a_wall(seed, name):
     env = WORLDS[name]
