@@ -109,3 +109,29 @@ def test_the_light_modules_load_no_heavy_package(module):
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == ""
+
+
+def _raw_key_calls(path: pathlib.Path):
+    """Lines of `path` that call `jax.random.PRNGKey` (or `random.PRNGKey`), at any depth."""
+    tree = ast.parse(path.read_text(), str(path))
+    return [
+        node.lineno
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Call)
+        and isinstance(node.func, ast.Attribute)
+        and node.func.attr == "PRNGKey"
+    ]
+
+
+def test_the_library_draws_typed_keys(tmp_path):
+    # jax.random.key throughout (the house style): a raw uint32 [2] key is still taken where
+    # one comes in (brax's wrappers pass them), but curio never makes one
+    found = {
+        str(p.relative_to(ROOT)): lines
+        for p in sorted(PACKAGE.rglob("*.py"))
+        if (lines := _raw_key_calls(p))
+    }
+    assert found == {}
+    bad = tmp_path / "bad.py"
+    bad.write_text("import jax\n\ndef f():\n    return jax.random.PRNGKey(0)\n")
+    assert _raw_key_calls(bad) == [4]  # the check sees one

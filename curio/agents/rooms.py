@@ -169,7 +169,7 @@ def load_pretrained(run: str | pathlib.Path) -> Pretrained:
     speeds = {k: float(world[k]) for k in ("speed_step", "max_speed") if k in world}
     config = learner_config(data.get("learner", {}), config_file, **speeds)
     # only the shapes: drawing the networks would compile every initialiser
-    like = jax.eval_shape(Learner(config).init, jax.random.PRNGKey(0))
+    like = jax.eval_shape(Learner(config).init, jax.random.key(0))
     with Checkpointer(ckpt_dir, max_to_keep=None) as ckpt:
         nets = ckpt.restore(0, like={"model": like.model, "q": like.q})
     return Pretrained(config, nets, fov)

@@ -205,9 +205,9 @@ class SurpriseAgent:
       >>> import jax
       >>> from curio import envs
       >>> env, agent = envs.Pen(), SurpriseAgent(AgentConfig())
-      >>> s = env.reset(jax.random.PRNGKey(0))
-      >>> a = agent.init(jax.random.PRNGKey(1), s.obs)
-      >>> a, command, info = jax.jit(agent.act)(a, s.obs, jax.random.PRNGKey(2))
+      >>> s = env.reset(jax.random.key(0))
+      >>> a = agent.init(jax.random.key(1), s.obs)
+      >>> a, command, info = jax.jit(agent.act)(a, s.obs, jax.random.key(2))
       >>> command.shape, info.z.shape
       ((2,), (2,))
 

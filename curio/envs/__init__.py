@@ -3,7 +3,7 @@
     from curio import envs
     env = envs.Pen()                      # seed A's pen, 120×160 colour camera
     env = envs.Rooms(fixed_start=True)    # seed B's corridor with six rooms, 64×64 grey camera
-    state = env.reset(jax.random.PRNGKey(0))
+    state = env.reset(jax.random.key(0))
     state = env.step(state, jnp.array([0.2, 0.2]))   # Drive Direct [left, right] in m/s
 
 Both are registered with brax as "curio_pen" and "curio_rooms" (`brax.envs.get_environment`),

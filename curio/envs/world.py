@@ -287,7 +287,7 @@ class CreateWorld(Env):
     @property
     def observation_size(self) -> dict[str, tuple[int, ...]]:
         """The shape of each observation, by name."""
-        obs = jax.eval_shape(self.reset, jax.random.PRNGKey(0)).obs
+        obs = jax.eval_shape(self.reset, jax.random.key(0)).obs
         return {k: tuple(v.shape) for k, v in obs.items()}
 
     @property

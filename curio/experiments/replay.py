@@ -492,7 +492,7 @@ def simulate_log(
     text = pathlib.Path(config_path).read_text()
     agent = SurpriseAgent(agent_config(text, config_path))
     env = envs.Pen()
-    key = jax.random.PRNGKey(seed)
+    key = jax.random.key(seed)
     k_env, k_agent, k_run = jax.random.split(key, 3)
     ws = env.reset(k_env)
     astate = agent.init(k_agent, ws.obs)

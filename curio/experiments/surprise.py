@@ -266,7 +266,7 @@ def _make(config: SurpriseConfig):
         return jnp.mean(jax.vmap(rollout)(jnp.arange(rc.truth_rollouts)))
 
     def truth_many(worlds):
-        like = env.reset(jax.random.PRNGKey(0))  # a State to put each copied world into
+        like = env.reset(jax.random.key(0))  # a State to put each copied world into
         return jax.vmap(lambda w: truth(like, w))(worlds)
 
     # axes: seeds × (curious run, control run)
@@ -339,7 +339,7 @@ def run(
         (out / "config.toml").write_text(config_text or _to_toml(config))
 
     _, _, init_all, chunk_all, truth_all = _make(config)
-    base = jax.random.PRNGKey(rc.seed)
+    base = jax.random.key(rc.seed)
     keys = jax.vmap(lambda s: jax.random.fold_in(base, s))(jnp.arange(2, seeds + 2))
     keys = jnp.stack([keys, keys], axis=1)  # the control run shares its seed's key
     control = jnp.tile(jnp.array([False, True]), (seeds, 1))

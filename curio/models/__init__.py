@@ -2,7 +2,7 @@
 
     from curio.models import Learner, LearnerConfig, replay
     learner = Learner(LearnerConfig(), streams=8)
-    state = learner.init(jax.random.PRNGKey(0))
+    state = learner.init(jax.random.key(0))
     state, info = learner.train_step(state, batch, key)   # autoencoder, forward model, Q at once
 
 The pieces: `networks` (the convolutional autoencoder, the forward-model ensemble, the

@@ -14,7 +14,7 @@ Example:
 
 >>> import jax
 >>> learner = Learner(LearnerConfig(code_size=8), streams=1)
->>> state = learner.init(jax.random.PRNGKey(0))
+>>> state = learner.init(jax.random.key(0))
 >>> learner.q_values(state.q, jax.numpy.zeros((2, 64, 64, 1), "uint8"),
 ...                  jax.numpy.zeros((2, 2))).shape
 (2, 4)

@@ -532,7 +532,7 @@ class _Fake:
         walls = jax.tree.map(lambda a: jnp.asarray(a, jnp.float32), env.layout.walls)
         self._physics = jax.jit(physics)
         self._render = jax.jit(lambda pose: cam.render(env.camera, pose, walls))
-        self.ps = jax.jit(env.reset)(jax.random.PRNGKey(config["seed"])).pipeline_state
+        self.ps = jax.jit(env.reset)(jax.random.key(config["seed"])).pipeline_state
         # compile both before the first frame
         jax.block_until_ready(self._physics(self.ps, jnp.zeros(2, jnp.float32)))
         jax.block_until_ready(self._render(self.ps.pose))

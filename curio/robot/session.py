@@ -485,7 +485,7 @@ def _run_prepared(
         )
         link.open()
 
-        key = jax.random.PRNGKey(rc.seed)
+        key = jax.random.key(rc.seed)
         meta = {
             "model": model,
             "dt": rc.period,

@@ -549,7 +549,7 @@ def teleop(
     w = config.world
     env = envs.Rooms(camera=w.camera(), dt=w.dt, fixed_start=True)
     reset, step = jax.jit(env.reset), jax.jit(env.step)
-    state = reset(jax.random.PRNGKey(seed))
+    state = reset(jax.random.key(seed))
     speeds = jnp.zeros(2, jnp.float32)
     show = show or show_terminal
     images, actions = [], []

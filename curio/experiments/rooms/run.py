@@ -51,7 +51,7 @@ def imitation_stages(config: RoomsConfig) -> dict[str, dict[str, Any]]:
     config = with_world_speeds(config)
     setup = make_setup(config)
     pc, w = config.pretrain, config.world
-    k_demo, k_init, _, k_imit, _, k_eval = jax.random.split(jax.random.PRNGKey(config.seed), 6)
+    k_demo, k_init, _, k_imit, _, k_eval = jax.random.split(jax.random.key(config.seed), 6)
     demo, _ = collect_demonstrations(k_demo, setup, w.decisions(config.demo.seconds))
     test, train = split_demo(setup, demo)
     memory = replay.add(replay.init(pc.memories), train)
@@ -128,7 +128,7 @@ def run(
     started = time.perf_counter()
     setup = make_setup(config)
     w, pc, cc = config.world, config.pretrain, config.curiosity
-    key = jax.random.PRNGKey(config.seed)
+    key = jax.random.key(config.seed)
     k_demo, k_init, k_model, k_imit, k_cur, k_eval = jax.random.split(key, 6)
 
     # 1. demonstrations
