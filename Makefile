@@ -13,8 +13,12 @@ $(STAMP): pyproject.toml
 	@echo "make: installing curio-robot (editable) and its dependencies into $(VENV): jax, flax, brax,"
 	@echo "      OpenCV, numba and the rest, several hundred MB on a first install"
 	@# uv installs the same pinned set as pip in about a tenth of the time (12 s against 85 s in a
-	@# fresh clone, BENCHMARKS.md); where uv cannot be had or cannot reach the index, pip does it
-	@if [ -z "$(CURIO_PIP)" ] && $(BIN)/python -m pip install --quiet uv && $(BIN)/uv pip install --python $(BIN)/python -e '.[dev,robot,replay]'; then \
+	@# fresh clone, BENCHMARKS.md); where uv cannot be had or cannot reach the index, pip does it.
+	@# --compile-bytecode writes every package's .pyc now, as pip does by default: where Python
+	@# may not write them itself (PYTHONDONTWRITEBYTECODE, as on CI's machine, or a read-only
+	@# venv) every process would compile jax's, flax's and scipy's source again at each start
+	@# (`import curio.agents.rooms` 4.9 s without, 2.4 s with; the suite's CPU time a fifth less)
+	@if [ -z "$(CURIO_PIP)" ] && $(BIN)/python -m pip install --quiet uv && $(BIN)/uv pip install --compile-bytecode --python $(BIN)/python -e '.[dev,robot,replay]'; then \
 	  echo "make: installed with uv (make CURIO_PIP=1 ... installs with pip instead)"; \
 	else \
 	  [ -n "$(CURIO_PIP)" ] || echo "make: uv did not install; installing with pip instead (minutes)"; \
