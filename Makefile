@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml
 	@# --compile-bytecode writes every package's .pyc now, as pip does by default: where Python
 	@# may not write them itself (PYTHONDONTWRITEBYTECODE, as on CI's machine, or a read-only
 	@# venv) every process would compile jax's, flax's and scipy's source again at each start
-	@# (`import curio.agents.rooms` 4.9 s without, 2.4 s with; the suite's CPU time a fifth less)
+	@# (`import curio.agents.rooms` 4.9 s without, 2.4 s with; the suite's CPU: BENCHMARKS.md)
 	@if [ -z "$(CURIO_PIP)" ] && $(BIN)/python -m pip install --quiet uv && $(BIN)/uv pip install --compile-bytecode --python $(BIN)/python -e '.[dev,robot,replay]'; then \
 	  echo "make: installed with uv (make CURIO_PIP=1 ... installs with pip instead)"; \
 	else \
