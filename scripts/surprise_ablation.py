@@ -56,6 +56,16 @@ READINGS = (
     "turn_away",
     "payload_kg",
 )
+# the shipped config's readings (configs/surprise_pen.toml)
+_SHIPPED = dict(
+    on_policy=True,
+    unsigned=False,
+    draw=True,
+    others=True,
+    noise=True,
+    surprise_from=1.0,
+    turn_away=True,
+)
 CELLS = {
     "main-before": dict(
         on_policy=True, unsigned=True, draw=False, others=False, noise=False, surprise_from=0.0
@@ -107,26 +117,9 @@ CELLS = {
     ),
     # the curious forward policy turns away from a wall it bumps (`curious_turns_away`), as the
     # non-reactive behaviour does, instead of pushing at it for the rest of its k-block
-    "noise+signed+others+from1+turn": dict(
-        on_policy=True,
-        unsigned=False,
-        draw=True,
-        others=True,
-        noise=True,
-        surprise_from=1.0,
-        turn_away=True,
-    ),
+    "noise+signed+others+from1+turn": _SHIPPED,
     # the shipped cell with no load at all: what each claim's measure gives by chance
-    "noise+signed+others+from1+turn+noload": dict(
-        on_policy=True,
-        unsigned=False,
-        draw=True,
-        others=True,
-        noise=True,
-        surprise_from=1.0,
-        turn_away=True,
-        payload_kg=0.0,
-    ),
+    "noise+signed+others+from1+turn+noload": {**_SHIPPED, "payload_kg": 0.0},
     "literal+from1+turn": dict(
         on_policy=False,
         unsigned=False,

@@ -70,9 +70,7 @@ def test_the_default_and_shipped_configs_are_found_from_any_directory(tmp_path, 
         seen.clear()
         code = session.run(port="fake", out=tmp_path / "run", config_path=config, agent=agent)
         assert code == 0 and len(seen) == 2, (config, agent)
-        assert seen[1] == session.load_config(
-            session.DEFAULT_CONFIGS[agent].replace("configs/", str(ROOT / "configs") + "/"), agent
-        )
+        assert seen[1] == session.load_config(ROOT / session.DEFAULT_CONFIGS[agent], agent)
 
 
 def test_out_on_a_file_is_a_clear_error_and_a_failed_start_leaves_nothing(tmp_path, capsys):
