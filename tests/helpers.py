@@ -9,15 +9,19 @@ import hypothesis
 import jax
 import jax.monitoring
 import jax.numpy as jnp
+import pytest
 
 _COMPILE_EVENT = "/jax/core/compile/backend_compile_duration"
 
 SLOW = bool(os.environ.get("CURIO_SLOW"))
 
+# a test's long form, run by `make test-slow` (CURIO_SLOW=1) and skipped by `make test`
+long_form = pytest.mark.skipif(not SLOW, reason="set CURIO_SLOW=1 (CI time)")
+
 
 def examples(full: int, ci: int) -> hypothesis.settings:
-    """Hypothesis settings for a property test whose every example costs about a second (a
-    batch of worlds stepped, a float64 reference run): `ci` examples in `make test`, `full`
+    """Hypothesis settings for a property test whose every example costs about a second (the
+    closed-form collision's batch against its bisection): `ci` examples in `make test`, `full`
     under CURIO_SLOW=1 (`make test-slow`). Each run draws new examples, so CI's runs together
     still cover what one long run does."""
     return hypothesis.settings(max_examples=full if SLOW else ci, deadline=None)

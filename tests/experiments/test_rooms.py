@@ -23,13 +23,11 @@ from curio.agents.checkpoint import Checkpointer
 from curio.experiments import rooms
 from curio.models import LearnerConfig, LearnerState, TrainInfo, actions, replay
 from curio.models import reward as reward_lib
+from tests.helpers import long_form
 
 # The checks that train networks or drive worlds for long (each a compile of tens of seconds
 # on CI's 2 cores) run under `make test-slow`; CI runs the rest and the tiny end-to-end run,
 # which goes through every phase once.
-long_form = pytest.mark.skipif(
-    not os.environ.get("CURIO_SLOW"), reason="set CURIO_SLOW=1 (CI time)"
-)
 
 CONFIG = pathlib.Path(__file__).parents[2] / "configs" / "curious_rooms.toml"
 

@@ -7,7 +7,6 @@ learner only when λ > 0, and bad keys refused with the file, the key and the ra
 
 from __future__ import annotations
 
-import os
 import pathlib
 
 import jax
@@ -19,6 +18,7 @@ from curio.experiments import rooms
 from curio.models import Learner, LearnerConfig, LearnerState, TrainInfo, replay
 from curio.models import reward as reward_lib
 from curio.models.imitation import margin_loss
+from tests.helpers import long_form
 
 SHIPPED = pathlib.Path(__file__).parents[2] / "configs" / "curious_rooms.toml"
 
@@ -61,10 +61,6 @@ def test_the_margin_loss_is_zero_once_the_demonstrated_action_leads_by_the_margi
 # Programs are compared as traced (jaxprs), not run: the same jaxpr is the same XLA program, and
 # so the same bits, and tracing costs no compilation (a compiled curious step takes minutes of
 # CI's CPU). The learner's state is only shapes (`jax.eval_shape`).
-
-long_form = pytest.mark.skipif(
-    not os.environ.get("CURIO_SLOW"), reason="set CURIO_SLOW=1 (CI time)"
-)
 
 
 def _batch(key, n, *, action=None):

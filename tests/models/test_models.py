@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import tempfile
 
 import jax
@@ -25,13 +24,10 @@ from curio.models import (
 )
 from curio.models import reward as rw
 from curio.models.imitation import agreement, imitation_loss
-from tests.helpers import assert_compiles_once
+from tests.helpers import assert_compiles_once, long_form
 
 # the checks that train for many steps (each a compile of tens of seconds on CI's 2 cores) run
 # under `make test-slow`
-long_form = pytest.mark.skipif(
-    not os.environ.get("CURIO_SLOW"), reason="set CURIO_SLOW=1 (CI time)"
-)
 
 
 def _batch(key, b=32, structured=True):
