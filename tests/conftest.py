@@ -19,6 +19,8 @@ import tempfile
 
 import jax
 
+from tests import helpers
+
 jax.config.update("jax_numpy_rank_promotion", "raise")
 
 if os.environ.get("CURIO_TEST_OPTIMIZE", "0") != "1":
@@ -28,6 +30,17 @@ if os.environ.get("CURIO_TEST_OPTIMIZE", "0") != "1":
     # the tests' tolerances allow); CURIO_TEST_OPTIMIZE=1 compiles as `curio` does
     jax.config.update("jax_disable_most_optimizations", True)
     os.environ["JAX_DISABLE_MOST_OPTIMIZATIONS"] = "1"  # for the processes the tests start
+    # and XLA's older elemental emitters in place of its MLIR fusion emitters: they compile the
+    # worlds' and the networks' programs in about two thirds of the CPU time (tests/envs/
+    # test_worlds.py with tests/models/test_models.py: 217 s of CPU against 136 s,
+    # BENCHMARKS.md), to the same results up to rounding (seed A's 2-seed metrics agree to
+    # 1e-6). Not bit for bit across programs: a test of a bit-exact claim between two programs
+    # (the robot's logged δ and its replay) runs them with `tests.helpers.shipped_codegen()`.
+    # Read when JAX starts its CPU backend, which nothing has done yet here; the processes the
+    # tests start inherit it
+    if helpers.TEST_EMITTERS.split("=")[0] not in os.environ.get("XLA_FLAGS", ""):
+        os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {helpers.TEST_EMITTERS}"
+        os.environ["XLA_FLAGS"] = os.environ["XLA_FLAGS"].strip()
 
 if os.environ.get("CURIO_TEST_JAX_CACHE", "1") != "0":
     # one directory for the whole session: pytest-xdist's worker processes inherit it from the

@@ -19,6 +19,22 @@ SLOW = bool(os.environ.get("CURIO_SLOW"))
 long_form = pytest.mark.skipif(not SLOW, reason="set CURIO_SLOW=1 (CI time)")
 
 
+# XLA's older elemental emitters, which the suite compiles with (conftest.py): faster compiles
+TEST_EMITTERS = "--xla_cpu_use_fusion_emitters=false"
+
+
+def shipped_codegen(environ=None) -> dict[str, str]:
+    """The environment for a process that must compile as `curio` does outside the suite: the
+    suite's emitter flag taken out of XLA_FLAGS (the backend optimisation setting stays, as
+    every test process has it). For a bit-exact claim between two programs, such as a replay's
+    δ against the robot's logged δ, which XLA's MLIR fusion emitters keep and the older ones
+    miss by an ulp."""
+    env = dict(os.environ if environ is None else environ)
+    flags = [f for f in env.get("XLA_FLAGS", "").split() if f != TEST_EMITTERS]
+    env["XLA_FLAGS"] = " ".join(flags)
+    return env
+
+
 def examples(full: int, ci: int) -> hypothesis.settings:
     """Hypothesis settings for a property test whose every example costs about a second (the
     closed-form collision's batch against its bisection): `ci` examples in `make test`, `full`

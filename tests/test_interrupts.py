@@ -37,6 +37,9 @@ def test_a_signal_inside_a_collection_is_not_swallowed_but_raised_after_it(sig):
     # raised inside a gc callback, Python swallows it ("Exception ignored in ..."): JAX's
     # callback made a Ctrl-C during curio robot's compile go unnoticed
     sent, during_collection = _signal_inside_the_next_collection(sig)
+    before = signal.getsignal(
+        signal.SIGINT
+    )  # ignored where the suite was started in the background
     reached = []
     with pytest.raises(KeyboardInterrupt), Interrupts() as interrupts:
         gc.callbacks.append(during_collection)  # as JAX's: a signal handled inside it
@@ -53,13 +56,15 @@ def test_a_signal_inside_a_collection_is_not_swallowed_but_raised_after_it(sig):
     assert reached == ["after the collection"]
     with pytest.raises(KeyboardInterrupt):
         interrupts.check()  # and a caller can ask at any point
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert signal.getsignal(signal.SIGINT) is before
 
 
 def test_release_hands_the_signals_back_and_says_if_one_came():
+    before = signal.getsignal(signal.SIGINT)
     with Interrupts() as interrupts:
+        assert signal.getsignal(signal.SIGINT) is not before  # taken over
         interrupts.release()
-        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+        assert signal.getsignal(signal.SIGINT) is before
     with Interrupts() as interrupts:
         interrupts.signalled = signal.SIGINT  # as the handler records one
         with pytest.raises(KeyboardInterrupt):

@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 
 from curio.robot import session
+from tests.helpers import shipped_codegen
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 CONFIG = ROOT / "configs" / "robot_create.toml"
@@ -102,7 +103,9 @@ def test_end_to_end_on_the_fake_create_with_every_fault(tmp_path):
         "--out",
         str(out),
     ]
-    proc = subprocess.run(command, capture_output=True, text=True, cwd=ROOT, timeout=300)
+    # compiled as `curio` compiles: its logged δ is checked bit for bit against a replay's below
+    env = shipped_codegen()
+    proc = subprocess.run(command, capture_output=True, text=True, cwd=ROOT, timeout=300, env=env)
     assert proc.returncode == 0, proc.stderr[-4000:]
     metrics = json.loads((out / "metrics.json").read_text())
     assert tuple(metrics) == session.METRIC_KEYS
@@ -150,7 +153,6 @@ def test_end_to_end_on_the_fake_create_with_every_fault(tmp_path):
     # the agent learned each cycle the watchdog or the driver held as the stop the wheels did
     # (μ = 1), or skipped it where the port was down and nothing reached them; a replay learns
     # the same: the replayed δ is the logged δ, every fault notwithstanding
-    from curio.agents.surprise import SurpriseAgent
     from curio.core import behavior
     from curio.experiments import replay
 
@@ -161,8 +163,16 @@ def test_end_to_end_on_the_fake_create_with_every_fault(tmp_path):
     assert len(learned) > 0  # the stall and the dead camera held a connected port
     np.testing.assert_array_equal(tr.action[learned + 1], behavior.STOP)
     np.testing.assert_array_equal(tr.mu[learned + 1], 1.0)
-    agent = SurpriseAgent(session.parse_config(got.meta["config_text"]).agent)
-    assert replay.replay(tr, agent.horde, agent.pi, engine="exact").max_delta_error == 0.0
+    # `curio replay`, compiled as the robot's run was (in this process the suite's emitters
+    # would round its separate program differently by an ulp)
+    figures = tmp_path / "replay.json"
+    command = [sys.executable, "-m", "curio.cli", "replay", str(out / "log"), "--engine", "exact"]
+    command += ["--json", str(figures)]
+    replayed = subprocess.run(command, capture_output=True, text=True, cwd=ROOT, env=env)
+    assert replayed.returncode == 0, replayed.stderr[-4000:]
+    result = json.loads(figures.read_text())
+    assert result["skipped"] == tr.skipped and result["transitions"] > 0
+    assert result["max_delta_error"] == 0.0
 
 
 def test_a_wheel_drop_holds_the_wheels_until_the_operator_acknowledges(tmp_path):
