@@ -25,6 +25,7 @@ __all__ = [
     "check_value",
     "find_config",
     "parse_toml",
+    "read_text",
     "read_toml",
     "shipped_configs",
 ]
@@ -56,11 +57,22 @@ def read_toml(path: str | pathlib.Path) -> dict[str, Any]:
       ValueError: "PATH: cannot read the config: ..." for a file that cannot be read (missing,
         a directory, not UTF-8) or is not TOML.
     """
+    return parse_toml(read_text(path), path)
+
+
+def read_text(path: str | pathlib.Path) -> str:
+    """The text of the config file at `path`, read once: a caller that records the file beside
+    a run (`curio robot` writes it to config.toml and the log) parses this same text with
+    `parse_toml`, so the record is what was run even if the file changes meanwhile.
+
+    Raises:
+      ValueError: "PATH: cannot read the config: ..." for a file that cannot be read (missing,
+        a directory, not UTF-8).
+    """
     try:
-        text = pathlib.Path(path).read_text()
+        return pathlib.Path(path).read_text()
     except (OSError, UnicodeDecodeError) as err:
         raise ValueError(f"{path}: cannot read the config: {err}") from err
-    return parse_toml(text, path)
 
 
 def find_config(name_or_path: str | pathlib.Path) -> pathlib.Path:

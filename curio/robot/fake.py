@@ -58,6 +58,7 @@ import json
 import math
 import os
 import shutil
+import sys
 import tempfile
 import threading
 import time
@@ -366,7 +367,6 @@ def spawn(
       RuntimeError: the child failed to start (its traceback in the message).
     """
     import subprocess
-    import sys
     from multiprocessing import shared_memory
 
     oi_model = oi.model_of(model)
@@ -399,12 +399,7 @@ def spawn(
         "world": world,
         "fov": None if fov is None else float(fov),
     }
-    env = dict(os.environ)
-    env["XLA_FLAGS"] = (
-        f"{env.get('XLA_FLAGS', '')} --xla_cpu_multi_thread_eigen=false "
-        "intra_op_parallelism_threads=1"
-    ).strip()
-    env.setdefault("JAX_PLATFORMS", "cpu")
+    env = _child_env(os.environ)
 
     def clean_up():
         with contextlib.suppress(Exception):
@@ -449,6 +444,25 @@ def spawn(
         tmpdir=tmpdir,
         record_dir=record_dir,
     )
+
+
+def _child_env(environ) -> dict[str, str]:
+    """The child's environment: `environ`, JAX on the CPU with one thread for XLA's own work,
+    and the caller's persistent compilation cache, if its JAX has one (`curio robot` turns the
+    command's on), so that a second start loads the world's programs instead of compiling them
+    (seconds). A cache the environment already names (`JAX_COMPILATION_CACHE_DIR`) is kept."""
+    env = dict(environ)
+    env["XLA_FLAGS"] = (
+        f"{env.get('XLA_FLAGS', '')} --xla_cpu_multi_thread_eigen=false "
+        "intra_op_parallelism_threads=1"
+    ).strip()
+    env.setdefault("JAX_PLATFORMS", "cpu")
+    jax = sys.modules.get("jax")  # not imported by a script that drives the fake without JAX
+    cache = jax.config.jax_compilation_cache_dir if jax is not None else None
+    if cache and not env.get("JAX_COMPILATION_CACHE_DIR"):
+        env["JAX_COMPILATION_CACHE_DIR"] = str(cache)
+        env["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"  # every program, as the caller's
+    return env
 
 
 # --- the child's side ---------------------------------------------------------------------------
@@ -496,7 +510,6 @@ class _Fake:
         import jax
         import jax.numpy as jnp
 
-        # curio.envs first: it imports brax with MJX's two "Failed to import warp" lines dropped
         from curio import envs
         from curio.envs import camera as cam
 

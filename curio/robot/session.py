@@ -329,11 +329,13 @@ def run(
         )
     if teleop and keys is None and not sys.stdin.isatty():
         raise ValueError("--teleop reads keys from a terminal, and stdin is not one")
-    from curio.config import find_config
+    from curio.config import find_config, read_text
 
     # a path, a shipped config's name, or configs/NAME.toml from any directory (the default)
     config_path = find_config(config_path if config_path is not None else DEFAULT_CONFIGS[agent])
-    config = load_config(config_path, agent)
+    # read once: the run records (config.toml, the log's meta) the very text it parsed
+    config_text = read_text(config_path)
+    config = parse_config(config_text, config_path, agent)
     pretrained = fake_fov = None
     if run_dir is not None:
         from curio.agents import rooms
@@ -341,7 +343,6 @@ def run(
         pretrained = rooms.load_pretrained(run_dir)
         # the fake's rooms camera sees as the run's networks learned to (else the world's 60°)
         fake_fov = pretrained.fov
-    config_text = config_path.read_text()
     _prepare_out(out, overwrite)
     try:
         # SIGINT and SIGTERM while it starts (the fake, the driver, the agent's compile: seconds)

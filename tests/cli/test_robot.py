@@ -73,6 +73,29 @@ def test_the_default_and_shipped_configs_are_found_from_any_directory(tmp_path, 
         assert seen[1] == session.load_config(ROOT / session.DEFAULT_CONFIGS[agent], agent)
 
 
+def test_the_run_records_the_text_it_parsed_from_one_read(tmp_path, monkeypatch):
+    # the file read twice (parsed, then copied beside the run) could record a config that was
+    # not the one run, had it changed between the reads
+    path = tmp_path / "mine.toml"
+    path.write_text("[robot]\nperiod = 0.05\n")
+    reads = []
+    real = pathlib.Path.read_text
+
+    def read_text(self, *args, **kwargs):
+        reads.append(self)
+        text = real(self, *args, **kwargs)
+        path.write_text("[robot]\nperiod = 0.02\n")  # changed at once after each read
+        return text
+
+    seen = {}
+    monkeypatch.setattr(pathlib.Path, "read_text", read_text)
+    monkeypatch.setattr(session, "_prepare_out", lambda out, overwrite: None)
+    monkeypatch.setattr(session, "_run_prepared", lambda **kw: seen.update(kw) or 0)
+    assert session.run(port="fake", out=tmp_path / "run", config_path=path) == 0
+    assert reads == [path]
+    assert seen["config_text"] == "[robot]\nperiod = 0.05\n" and seen["config"].robot.period == 0.05
+
+
 def test_out_on_a_file_is_a_clear_error_and_a_failed_start_leaves_nothing(tmp_path, capsys):
     (tmp_path / "file").write_text("mine")
     for out in (tmp_path / "file", tmp_path / "file" / "run"):

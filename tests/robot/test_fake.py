@@ -307,3 +307,21 @@ def test_fault_specs_and_plans():
         fake.FaultSpec("stall", -1.0)
     with pytest.raises(ValueError, match="unknown Create model"):
         fake.spawn("roomba")
+
+
+def test_the_child_compiles_into_the_callers_cache_and_keeps_one_it_was_given(tmp_path):
+    import jax
+
+    given = jax.config.jax_compilation_cache_dir
+    try:
+        jax.config.update("jax_compilation_cache_dir", str(tmp_path / "callers"))
+        env = fake._child_env({"XLA_FLAGS": "--a=1"})
+        assert env["JAX_COMPILATION_CACHE_DIR"] == str(tmp_path / "callers")
+        assert env["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] == "0"
+        assert env["XLA_FLAGS"].startswith("--a=1 ") and env["JAX_PLATFORMS"] == "cpu"
+        kept = fake._child_env({"JAX_COMPILATION_CACHE_DIR": "/elsewhere"})
+        assert kept["JAX_COMPILATION_CACHE_DIR"] == "/elsewhere"
+        jax.config.update("jax_compilation_cache_dir", None)
+        assert "JAX_COMPILATION_CACHE_DIR" not in fake._child_env({})
+    finally:
+        jax.config.update("jax_compilation_cache_dir", given)
