@@ -236,21 +236,17 @@ LEARNED_FIELDS = tuple(f for f in LearnerState._fields if f not in CYCLE_LEARNER
 _NOT_READ = ("target_q", "model_opt", "q_opt")  # of LEARNED_FIELDS: what `acting` leaves out
 
 
-class RoomsChange(NamedTuple):
-    """What one cycle changes of a RoomsState (`RoomsAgent.cycle`): its fields of the same
-    names, and the learner's `reward_std`, `episodic` and `episodic_size`."""
-
-    replay: replay.ReplayState
-    speeds: jax.Array
-    before: jax.Array
-    image: jax.Array
-    action: jax.Array
-    since: jax.Array
-    decisions: jax.Array
-    lost: jax.Array
-    reward_std: Any
-    episodic: Any
-    episodic_size: Any
+# What one cycle changes of a RoomsState (`RoomsAgent.cycle`): each of its fields but `learner`,
+# and the learner's CYCLE_LEARNER_FIELDS; derived, so that a field added to RoomsState or to
+# CYCLE_LEARNER_FIELDS is one a cycle returns without a second list to keep in step
+RoomsChange = NamedTuple(
+    "RoomsChange",
+    [(f, RoomsState.__annotations__[f]) for f in RoomsState._fields if f != "learner"]
+    + [(f, Any) for f in CYCLE_LEARNER_FIELDS],
+)
+RoomsChange.__doc__ = """What one cycle changes of a RoomsState (`RoomsAgent.cycle`): its fields
+of the same names (every one but `learner`), and the learner's CYCLE_LEARNER_FIELDS
+(`reward_std`, `episodic`, `episodic_size`)."""
 
 
 class RoomsInfo(NamedTuple):
