@@ -179,7 +179,10 @@ def test_a_wheel_drop_holds_the_wheels_until_the_operator_acknowledges(tmp_path)
     out = tmp_path / "run"
     command = [sys.executable, "-m", "curio.cli", "robot", "--port", "fake", "--faults"]
     command += ["wheel_drop", "--duration", "4", "--out", str(out), "--quiet"]
-    proc = subprocess.Popen(command, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    # compiled as curio compiles, as the end-to-end test's robot is: the same programs, which the
+    # second of the two to run loads from the suite's cache
+    env = shipped_codegen()
+    proc = subprocess.Popen(command, stderr=subprocess.PIPE, text=True, cwd=ROOT, env=env)
     lines = []
     try:
         for line in proc.stderr:
