@@ -120,15 +120,7 @@ CELLS = {
     "noise+signed+others+from1+turn": _SHIPPED,
     # the shipped cell with no load at all: what each claim's measure gives by chance
     "noise+signed+others+from1+turn+noload": {**_SHIPPED, "payload_kg": 0.0},
-    "literal+from1+turn": dict(
-        on_policy=False,
-        unsigned=False,
-        draw=True,
-        others=False,
-        noise=True,
-        surprise_from=1.0,
-        turn_away=True,
-    ),
+    "literal+from1+turn": {**_SHIPPED, "on_policy": False, "others": False},
 }
 
 

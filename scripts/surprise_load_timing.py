@@ -25,13 +25,14 @@ from scipy.stats import fisher_exact, mannwhitneyu
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from curio.experiments import surprise  # noqa: E402
 from curio.experiments import surprise_metrics as sm  # noqa: E402
 
 
 def classify(run_dir: pathlib.Path) -> list[dict]:
     """One row per seed: the load's step, the class, the claim, the peaks."""
-    config = json.loads((run_dir / "config.json").read_text())["run"]
-    start = round((config["nonreactive_minutes"] + config["curious_minutes"]) * 60 / config["dt"])
+    rc = surprise.RunConfig(**json.loads((run_dir / "config.json").read_text())["run"])
+    start = rc.payload_start
     ts = np.load(run_dir / "timeseries.npz")
     if not (ts["payload"][:, start] > 0).all() or (ts["payload"][:, start - 1] > 0).any():
         raise ValueError(f"{run_dir}: the load does not start at step {start}")
@@ -45,7 +46,7 @@ def classify(run_dir: pathlib.Path) -> list[dict]:
         rows.append(
             dict(
                 run=str(run_dir),
-                load_at_s=start * config["dt"],
+                load_at_s=start * rc.dt,
                 seed=s,
                 cls="mid-rotation" if rotating else "forward",
                 holds=bool(holds[s]),

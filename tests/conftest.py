@@ -39,8 +39,8 @@ if os.environ.get("CURIO_TEST_OPTIMIZE", "0") != "1":
     # Read when JAX starts its CPU backend, which nothing has done yet here; the processes the
     # tests start inherit it
     if helpers.TEST_EMITTERS.split("=")[0] not in os.environ.get("XLA_FLAGS", ""):
-        os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {helpers.TEST_EMITTERS}"
-        os.environ["XLA_FLAGS"] = os.environ["XLA_FLAGS"].strip()
+        flags = f"{os.environ.get('XLA_FLAGS', '')} {helpers.TEST_EMITTERS}"
+        os.environ["XLA_FLAGS"] = flags.strip()
 
 if os.environ.get("CURIO_TEST_JAX_CACHE", "1") != "0":
     # one directory for the whole session: pytest-xdist's worker processes inherit it from the

@@ -37,9 +37,8 @@ def test_a_signal_inside_a_collection_is_not_swallowed_but_raised_after_it(sig):
     # raised inside a gc callback, Python swallows it ("Exception ignored in ..."): JAX's
     # callback made a Ctrl-C during curio robot's compile go unnoticed
     sent, during_collection = _signal_inside_the_next_collection(sig)
-    before = signal.getsignal(
-        signal.SIGINT
-    )  # ignored where the suite was started in the background
+    # SIG_IGN where the suite was started in the background, else Python's default
+    before = signal.getsignal(signal.SIGINT)
     reached = []
     with pytest.raises(KeyboardInterrupt), Interrupts() as interrupts:
         gc.callbacks.append(during_collection)  # as JAX's: a signal handled inside it
