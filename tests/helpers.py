@@ -9,6 +9,7 @@ import hypothesis
 import jax
 import jax.monitoring
 import jax.numpy as jnp
+import numpy as np
 import pytest
 
 _COMPILE_EVENT = "/jax/core/compile/backend_compile_duration"
@@ -41,6 +42,48 @@ def examples(full: int, ci: int) -> hypothesis.settings:
     under CURIO_SLOW=1 (`make test-slow`). Each run draws new examples, so CI's runs together
     still cover what one long run does."""
     return hypothesis.settings(max_examples=full if SLOW else ci, deadline=None)
+
+
+class AllClose:
+    """`np.testing.assert_allclose`, collected step by step and checked at once.
+
+    A reference test compares a few small arrays a step over hundreds of steps, and each call of
+    numpy's assertion costs about 150 µs: most of such a test's time (test_fast_horde's float64
+    reference test made 36,900 of them). `add` records a comparison with its own tolerances,
+    `check` makes them all as one elementwise test, |actual − desired| ≤ atol + rtol·|desired|
+    with NaN equal to NaN and an infinity only equal to itself, as numpy's, and where one fails
+    it repeats that comparison with numpy's assertion, so the message is numpy's with its label.
+    """
+
+    def __init__(self):
+        self._items = []
+
+    def add(self, actual, desired, *, rtol=1e-7, atol=0.0, err_msg=""):
+        actual, desired = np.asarray(actual), np.asarray(desired)
+        if np.broadcast_shapes(actual.shape, desired.shape) != actual.shape:
+            # numpy's own broadcasting rules and message, at once
+            np.testing.assert_allclose(actual, desired, rtol=rtol, atol=atol, err_msg=err_msg)
+            return
+        self._items.append((actual, desired, float(rtol), float(atol), err_msg))
+
+    def check(self):
+        if not self._items:
+            return
+        flat = [(a.ravel(), np.broadcast_to(d, a.shape).ravel()) for a, d, *_ in self._items]
+        a = np.concatenate([f[0] for f in flat]).astype(np.float64)
+        d = np.concatenate([f[1] for f in flat]).astype(np.float64)
+        sizes = [f[0].size for f in flat]
+        rtol = np.repeat([item[2] for item in self._items], sizes)
+        atol = np.repeat([item[3] for item in self._items], sizes)
+        with np.errstate(invalid="ignore", over="ignore"):
+            close = np.abs(a - d) <= atol + rtol * np.abs(d)
+        same = (a == d) | (np.isnan(a) & np.isnan(d))  # infinities of one sign, and NaNs
+        bad = ~(close & np.isfinite(a) & np.isfinite(d) | same)
+        if bad.any():
+            first = int(np.searchsorted(np.cumsum(sizes), np.flatnonzero(bad)[0], side="right"))
+            actual, desired, rtol_, atol_, err_msg = self._items[first]
+            np.testing.assert_allclose(actual, desired, rtol=rtol_, atol=atol_, err_msg=err_msg)
+            raise AssertionError(f"not close (numpy's test passed on a re-check): {err_msg}")
 
 
 @contextlib.contextmanager

@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 from curio.core import horde
 from curio.core.fast_horde import FastHorde
 from curio.reference.horde import horde_init, horde_update
-from tests.helpers import assert_compiles_once, contract_steps, typed, x64
+from tests.helpers import AllClose, assert_compiles_once, contract_steps, typed, x64
 
 SIGNALS = ("current", "one", "bump")
 POLICIES = ("rotate", "forward", "idle")
@@ -117,13 +117,14 @@ def assert_matches_reference(stream, dtype, rtol, atol):
     # fetched once: indexing device arrays step by step would dispatch thousands of slices
     states, infos = jax.device_get(scan_fast(FAST.init(dtype), typed(stream, dtype)))
     ref_states = horde_init(SPEC)
+    close = AllClose()  # every step's comparisons, checked at once after the last
     for t in range(T):
         step = jax.tree.map(lambda v, t=t: v[t], stream)
         step["action"] = int(step["action"])
         ref_states, ref = horde_update(SPEC, ref_states, **step)
         for name in ("delta", "z", "rupee", "mspbe", "prediction", "rho"):
-            np.testing.assert_allclose(
-                np.asarray(getattr(infos, name)[t]),
+            close.add(
+                getattr(infos, name)[t],
                 ref[name],
                 rtol=rtol,
                 atol=atol * _scale(ref[name]),
@@ -131,11 +132,13 @@ def assert_matches_reference(stream, dtype, rtol, atol):
             )
         np.testing.assert_array_equal(infos.skipped[t], ref["skipped"])
         np.testing.assert_array_equal(infos.diverged[t], ref["diverged"])
-        np.testing.assert_allclose(infos.policy_z[t], ref["policy_z"], rtol=rtol, atol=atol)
-        for got, want in zip(_weights(states, t), ref_states, strict=True):
+        close.add(infos.policy_z[t], ref["policy_z"], rtol=rtol, atol=atol, err_msg=f"π Z {t}")
+        for q, (got, want) in enumerate(zip(_weights(states, t), ref_states, strict=True)):
             wanted = (want["gtd"]["w"], want["gtd"]["h"], want["gtd"]["e"], want["progress"]["dex"])
-            for a, b in zip(got, wanted, strict=True):
-                np.testing.assert_allclose(a, b, rtol=rtol, atol=atol * (1 + np.max(np.abs(b))))
+            for part, a, b in zip(("w", "h", "e", "dex"), got, wanted, strict=True):
+                scale = 1 + np.max(np.abs(b))
+                close.add(a, b, rtol=rtol, atol=atol * scale, err_msg=f"{part} of GVF {q} at {t}")
+    close.check()
 
 
 def test_streams_hold_episode_ends_and_cut_traces():

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 from curio.core import behavior, gtd, horde
 from curio.reference.horde import dense, horde_init, horde_update
-from tests.helpers import assert_compiles_once, contract_steps, typed, x64
+from tests.helpers import AllClose, assert_compiles_once, contract_steps, typed, x64
 
 SIGNALS = ("current", "one", "bump")
 POLICIES = ("rotate", "forward", "idle")  # "idle" has no GVF: its policy_z is -inf
@@ -122,21 +122,22 @@ def _scale(values) -> float:
 def assert_matches_reference(stream, dtype, rtol, atol):
     # fetched once: indexing device arrays step by step would dispatch thousands of slices
     states, infos = jax.device_get(run_core(stream, dtype))
+    close = AllClose()  # every step's comparisons, checked at once after the last
     for t, (ref_states, ref) in enumerate(run_reference(stream)):
         for name in ("delta", "z", "rupee", "mspbe", "prediction", "rho"):
-            got = np.asarray(getattr(infos, name)[t])
-            np.testing.assert_allclose(
-                got, ref[name], rtol=rtol, atol=atol * _scale(ref[name]), err_msg=name
-            )
+            got = getattr(infos, name)[t]
+            scale = _scale(ref[name])
+            close.add(got, ref[name], rtol=rtol, atol=atol * scale, err_msg=f"{name} at {t}")
         np.testing.assert_array_equal(infos.skipped[t], ref["skipped"])
         np.testing.assert_array_equal(infos.diverged[t], ref["diverged"])
-        np.testing.assert_allclose(infos.policy_z[t], ref["policy_z"], rtol=rtol, atol=atol)
-        for (w, h, e), s in zip(core_weights(states, t), ref_states, strict=True):
-            for got, want in zip(
-                (w, h, e), (s["gtd"]["w"], s["gtd"]["h"], s["gtd"]["e"]), strict=True
+        close.add(infos.policy_z[t], ref["policy_z"], rtol=rtol, atol=atol, err_msg=f"π Z {t}")
+        for q, ((w, h, e), s) in enumerate(zip(core_weights(states, t), ref_states, strict=True)):
+            for part, got, want in zip(
+                "whe", (w, h, e), (s["gtd"]["w"], s["gtd"]["h"], s["gtd"]["e"]), strict=True
             ):
                 scale = 1 + np.max(np.abs(want))
-                np.testing.assert_allclose(got, want, rtol=rtol, atol=atol * scale)
+                close.add(got, want, rtol=rtol, atol=atol * scale, err_msg=f"{part} {q} at {t}")
+    close.check()
 
 
 @settings(max_examples=30, deadline=None)

@@ -39,20 +39,23 @@ def test_matches_reference_float64(seed, decay, eps, scale):
     deltas = np.random.default_rng(seed).normal(size=(T, M)) * scale
     with x64():
         states, zs = scan_z(jnp.asarray(deltas), jnp.float64(decay), jnp.float64(eps))
+    # the reference's every step, then one comparison of the whole [T, M] streams (each element
+    # within the same tolerances as one by one, in a fraction of the time)
+    ref = np.zeros((3, T, M))  # z, mean, var
     for i in range(M):
-        ref = surprise_init()
+        s = surprise_init()
         for t in range(T):
-            ref, z = surprise_update(ref, deltas[t, i], decay=decay, eps=eps)
-            if eps == 0 and ref["var"] == 0:
-                continue  # 0/0 in both
-            # float64 rounding, relative to the size of the errors (the mean may cancel to ~0)
-            np.testing.assert_allclose(zs[t, i], z, rtol=1e-10, atol=1e-9)
-            np.testing.assert_allclose(
-                states.mean[t, i], ref["mean"], rtol=1e-12, atol=1e-13 * scale
-            )
-            np.testing.assert_allclose(
-                states.var[t, i], ref["var"], rtol=1e-10, atol=1e-13 * scale**2
-            )
+            s, ref[0, t, i] = surprise_update(s, deltas[t, i], decay=decay, eps=eps)
+            ref[1, t, i], ref[2, t, i] = s["mean"], s["var"]
+    both = ~((eps == 0) & (ref[2] == 0))  # where both are 0/0 nothing is compared
+    # float64 rounding, relative to the size of the errors (the mean may cancel to ~0)
+    np.testing.assert_allclose(np.asarray(zs)[both], ref[0][both], rtol=1e-10, atol=1e-9)
+    np.testing.assert_allclose(
+        np.asarray(states.mean)[both], ref[1][both], rtol=1e-12, atol=1e-13 * scale
+    )
+    np.testing.assert_allclose(
+        np.asarray(states.var)[both], ref[2][both], rtol=1e-10, atol=1e-13 * scale**2
+    )
 
 
 def test_matches_reference_float32():
