@@ -531,6 +531,21 @@ class RoomsAgent:
         lstate, info = self.learner.train_step(state.learner, batch, key)
         return state._replace(learner=lstate), info
 
+    def for_learner(self, state: RoomsState) -> RoomsState:
+        """What a learner that keeps its own networks needs of the acting `state`: `state`
+        with the learner's LEARNED_FIELDS None (its replay, speeds, decisions and the
+        return's running std stay); `swap(for_learner(s), learned)` is the state to learn on."""
+        return state._replace(learner=state.learner._replace(**dict.fromkeys(LEARNED_FIELDS)))
+
+    def learned(self, state: RoomsState) -> RoomsState:
+        """Of `state`, only what an update changes and `swap` reads (the learner's
+        LEARNED_FIELDS), the rest None: what a learner process sends back."""
+        keep = {f: getattr(state.learner, f) for f in LEARNED_FIELDS}
+        nothing = dict.fromkeys(LearnerState._fields)
+        return RoomsState(*[None] * len(RoomsState._fields))._replace(
+            learner=LearnerState(**{**nothing, **keep})
+        )
+
     def swap(self, state: RoomsState, learned: RoomsState) -> RoomsState:
         """`state` (the acting one) with `learned`'s networks and optimiser states; its own
         replay, speeds and the return's running std (which acting keeps) stay."""

@@ -88,6 +88,10 @@ class RobotConfig:
         process must run before the agent and anything else on a loaded CPU (20: above every
         normal process, below threaded interrupt handlers, which the kernel runs at 50).
       driver_nice: the driver's nice where SCHED_FIFO is 0 or not permitted (−20–0).
+      learner_process: seed B's network updates run in a process of their own
+        (`curio.robot.learner`), not on a thread of the agent's: in the agent's XLA runtime an
+        update's programs hold the loop's step up (p99 19.9 ms against 7.4 ms; BENCHMARKS.md).
+      learner_nice: that process's nice, 0–19 (19: it gets only what the loop leaves idle).
       image_height, image_width: the camera frames handed to the agent (seed A: 120 × 160).
       seed: the run's key: the agent's pixels and its behaviours' draws.
     """
@@ -106,6 +110,8 @@ class RobotConfig:
     latch_s: float = 0.09
     driver_rt_priority: int = 20
     driver_nice: int = -10
+    learner_process: bool = True
+    learner_nice: int = 19
     image_height: int = 120
     image_width: int = 160
     seed: int = 0
@@ -135,6 +141,7 @@ ROBOT_RANGES: dict[str, tuple] = {
     "camera_stale_s": (0.02, STOP_LIMIT_S),
     "driver_rt_priority": (0, 99),
     "driver_nice": (-20, 0),
+    "learner_nice": (0, 19),
     "image_height": (1, 4096),
     "image_width": (1, 4096),
     "seed": (0, 2**31 - 1),

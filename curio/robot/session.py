@@ -11,6 +11,7 @@ agent are imported when a run starts, so the command's argument parsing stays li
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import pathlib
 import shutil
@@ -437,7 +438,7 @@ def _run_prepared(
     the_model = oi.MODELS[model]
     stream_ids = tuple(the_model.stream_ids)
     oi.check_stream_budget(stream_ids, the_model.baud)
-    handle = cam = link = None
+    handle = cam = link = learning = None
     loop = None
     plan = []
     code = 0
@@ -540,6 +541,15 @@ def _run_prepared(
             ckpt = Checkpointer(out / "checkpoints", max_to_keep=rc.checkpoint_keep)
             # every decision's frame, speeds and executed action, as tele-operation records them
             demo = log.Writer(out / "demo", meta, chunk_records=8)
+            beside = None
+            if rc.learner_process:
+                from curio.robot.learner import LearnerProcess
+
+                # the child builds the same agent; the pre-trained networks come with the state
+                beside = LearnerProcess(
+                    functools.partial(RoomsAgent, config.agent, learner_config),
+                    nice=rc.learner_nice,
+                )
             learning = Learning(
                 agent,
                 lambda: loop.state,
@@ -547,6 +557,7 @@ def _run_prepared(
                 jax.random.fold_in(key, 2),
                 record=decision_recorder(demo),
                 err=err,
+                beside=beside,
             )
             extra = dict(
                 checkpointer=ckpt,
@@ -593,7 +604,11 @@ def _run_prepared(
             print(
                 "curio robot: seed B's agent with "
                 + (f"the networks pre-trained in {run_dir}" if run_dir else "fresh networks")
-                + "; compiling its update ...",
+                + (
+                    "; its learner process compiles beside the start"
+                    if rc.learner_process
+                    else "; compiling its update ..."
+                ),
                 file=err,
             )
             learning.warm(loop.state)
@@ -658,6 +673,8 @@ def _run_prepared(
             if not teleop:
                 ckpt.close()
     finally:
+        if learning is not None:
+            learning.close()  # the learner process, after the loop has ended its thread
         if link is not None:
             link.close()  # idempotent: the loop has closed it already
         if cam is not None:

@@ -12,9 +12,15 @@ An exception in the thread ends it and is reported at once (on `err`, and in `su
 loop goes on acting with the networks it has, and its watchdog, the driver's latch and the
 shutdown's stop are the loop's and the driver's, which the thread never touches.
 
-The shell knows nothing of how the agent learns: `ready`, `sample`, `learn` and `swap` are the
-agent's (`curio.agents.rooms.RoomsAgent`). Only NumPy and the standard library are imported at
-the top; JAX inside the functions.
+With `beside=LearnerProcess(...)` (`curio.robot.learner`; what `curio robot --agent rooms` runs,
+`[robot] learner_process`) the thread hands each update to a child process at nice 19 instead of
+running it: an update's programs in the agent's own XLA runtime hold the loop's step up (its p99
+19.9 ms against 7.4 ms with the process; BENCHMARKS.md), and the thread then only records, sends
+the replay and swaps the networks that come back.
+
+The shell knows nothing of how the agent learns: `ready`, `sample`, `learn` and `swap` (and for
+a process `for_learner` and `learned`) are the agent's (`curio.agents.rooms.RoomsAgent`). Only
+NumPy and the standard library are imported at the top; JAX inside the functions.
 """
 
 from __future__ import annotations
@@ -41,6 +47,8 @@ class Learning:
       record: optional `(item) -> None` called with every item of the loop's queue first
         (`(cycle, obs, command, info)`, e.g. `decision_recorder`'s).
       err: where the thread's end on an exception is reported (default sys.stderr).
+      beside: None to run the updates on this thread, or a `curio.robot.learner.LearnerProcess`
+        to run them in (started by `warm`, ended by `close`).
 
     Attributes:
       updates: updates done.
@@ -50,13 +58,22 @@ class Learning:
     """
 
     def __init__(
-        self, agent, current: Callable[[], Any], post: Callable, key, *, record=None, err=None
+        self,
+        agent,
+        current: Callable[[], Any],
+        post: Callable,
+        key,
+        *,
+        record=None,
+        err=None,
+        beside=None,
     ):
         import jax
 
         self.agent, self.current, self.post, self.key = agent, current, post, key
         self.record = record
         self.err = err
+        self.beside = beside
         self._learn = jax.jit(agent.learn)
         self._sample = jax.jit(agent.sample)
         self._mine = None  # the networks and optimiser states this thread learned last
@@ -68,9 +85,13 @@ class Learning:
         self.error: str | None = None
 
     def warm(self, state) -> None:
-        """Compile the update's programs on `state` (its result is dropped), before the loop."""
+        """Compile the update's programs on `state` (its result is dropped), before the loop;
+        with a learner process, start it on `state` (it compiles while the loop starts)."""
         import jax
 
+        if self.beside is not None:
+            self.beside.start(state, self.key, self.agent.learned(state))
+            return
         k_sample, k_learn = jax.random.split(jax.random.fold_in(self.key, 2**31 - 1))
         learned, _ = self._learn(state, self._sample(state, k_sample), k_learn)
         jax.block_until_ready(learned)
@@ -82,6 +103,16 @@ class Learning:
         state = self.current()
         if not self.agent.ready(state, self.updates):
             return False
+        if self.beside is not None:
+            t0 = time.perf_counter()
+            # the learned networks come back on the device (not copied from the host at every
+            # cycle's call)
+            learned, self.last = self.beside.update(self.agent.for_learner(state), self.updates)
+            learned = jax.block_until_ready(learned)
+            self.update_ms.append((time.perf_counter() - t0) * 1e3)
+            self.post(lambda s, new=learned: self.agent.swap(s, new))
+            self.updates += 1
+            return True
         work = state if self._mine is None else self.agent.swap(state, self._mine)
         k_sample, k_learn = jax.random.split(jax.random.fold_in(self.key, self.updates))
         t0 = time.perf_counter()
@@ -121,6 +152,11 @@ class Learning:
         except Exception as exc:  # the loop goes on with the networks it has; the run says so
             self._failed(exc, "it stopped")
 
+    def close(self) -> None:
+        """End the learner process, if there is one (after the loop, which ends the thread)."""
+        if self.beside is not None:
+            self.beside.close()
+
     def _failed(self, exc: Exception, what: str) -> None:
         import sys
 
@@ -136,12 +172,21 @@ class Learning:
         last = {}
         if self.last is not None:
             last = {k: float(v) for k, v in self.last._asdict().items() if np.size(v) == 1}
-        return {
+        out = {
             "updates": self.updates,
             "update_ms": self.update_ms.summary(),
             "last": last,
             "error": self.error,
+            "beside": "thread" if self.beside is None else "process",
         }
+        if self.beside is not None:
+            out["process"] = {
+                "pid": self.beside.pid,
+                "nice": self.beside.nice,
+                "ready_s": self.beside.ready_s,
+                "last_compute_ms": self.beside.compute_ms,
+            }
+        return out
 
 
 def decision_recorder(writer) -> Callable:

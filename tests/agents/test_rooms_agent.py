@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from curio.agents.rooms import (
+    LEARNED_FIELDS,
     RoomsAgent,
     RoomsAgentConfig,
     load_pretrained,
@@ -142,6 +143,20 @@ def test_one_update_changes_the_networks_and_swaps_in_without_a_recompile(start)
     compiled = ACT._cache_size()
     ACT(swapped, _obs(3), jax.random.key(3))
     assert ACT._cache_size() == compiled
+    # a learner process (`curio.robot.learner`) is sent `for_learner`, keeps its own networks
+    # and sends back `learned`: the same two states, by another road
+    part, back = AGENT.for_learner(state), AGENT.learned(learned)
+    assert all(getattr(part.learner, f) is None for f in LEARNED_FIELDS)
+    assert part.replay is state.replay and part.learner.reward_std is state.learner.reward_std
+    assert back.replay is None and back.learner.reward_std is None
+    assert len(jax.tree.leaves(part)) + len(jax.tree.leaves(back)) == len(jax.tree.leaves(state))
+    pairs = (
+        (AGENT.swap(part, learned), AGENT.swap(state, learned)),
+        (AGENT.swap(acting, back), swapped),
+    )
+    for a, b in pairs:
+        assert jax.tree.structure(a) == jax.tree.structure(b)
+        assert all(x is y for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True))
 
 
 def test_the_pretrained_networks_are_read_from_a_rooms_run(tmp_path, start):

@@ -190,7 +190,12 @@ def test_a_port_outage_sends_the_stop_the_moment_the_port_is_back(robot):
         assert t_stop is not None
         # the stop is the first thing the wheels got once the port was back
         assert all(t >= t_stop for t, _, _ in moving_after(robot, back))
-        assert "port" in {c for _, c in link.stops}
+        # the stop during the outage is the port's, or the stale stream's where that came first:
+        # the frames stop at once, and `stale_s` later the stream is stale, while the link sees
+        # the port gone only when a read or write fails, which on a loaded machine can be later
+        assert any(
+            c in ("port", "stale") and lost - 0.5 <= t <= back + 0.1 for t, c in link.stops
+        ), link.stops
 
 
 def test_after_a_cliff_nothing_drives_again_until_the_operator_acknowledges(robot):

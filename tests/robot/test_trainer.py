@@ -1,6 +1,8 @@
 """The learner thread beside the 30 ms loop (`curio.robot.trainer.Learning`): it updates when the
 agent says one is due, posts the new parameters, and the loop swaps them in between cycles; an
-exception in it is reported and stops neither the loop nor the wheels' stop."""
+exception in it is reported and stops neither the loop nor the wheels' stop. The same with the
+updates in a learner process (`curio.robot.learner.LearnerProcess`): it learns what the thread
+learns, and its failure, its death and its parent's end are each told apart."""
 
 from __future__ import annotations
 
@@ -39,12 +41,15 @@ def act(state, obs, key):
 
 
 class Agent:
-    """A stand-in for `RoomsAgent`'s off-cycle half: an update every 4 cycles, params + 1."""
+    """A stand-in for `RoomsAgent`'s off-cycle half: an update every 4 cycles, params + 1 (with
+    `noise`, plus a draw from the update's key, so that two learners agree only where they
+    draw alike)."""
 
     every = 4
 
-    def __init__(self, fail=False):
+    def __init__(self, fail=False, noise=False):
         self.fail = fail
+        self.noise = noise
 
     def ready(self, state, updates):
         return int(state.count) >= (updates + 1) * self.every
@@ -55,10 +60,17 @@ class Agent:
     def learn(self, state, batch, key):
         if self.fail:
             raise RuntimeError("the update broke")
-        return state._replace(params=state.params + 1), TrainInfo(loss=batch * 1.0)
+        step = 1.0 + (jax.random.uniform(key) if self.noise else 0.0)
+        return state._replace(params=state.params + step), TrainInfo(loss=batch * 1.0)
 
     def swap(self, state, learned):
         return state._replace(params=learned.params)
+
+    def for_learner(self, state):
+        return state._replace(params=None)
+
+    def learned(self, state):
+        return State(count=None, params=state.params)
 
 
 def _loop(tmp_path, agent, **kw):
@@ -74,7 +86,7 @@ def _loop(tmp_path, agent, **kw):
     loop, link, _rec, calls = make_loop(tmp_path, step=step, trainer=learning.run)
     box["loop"] = loop
     loop.state = State(count=jnp.int32(0), params=jnp.float32(0.0))
-    if not agent.fail:
+    if not agent.fail or learning.beside is not None:
         learning.warm(loop.state)  # as the session does: nothing compiles while driving
     return loop, learning, link, calls
 
@@ -134,3 +146,93 @@ def test_an_exception_in_the_update_is_reported_and_the_loop_and_stops_go_on(tmp
     assert driven[-1] > loop.watchdog.stops[0][0] - 1.0 and not r["stopped"][-3:].any()
     # and the shutdown stopped the wheels first, as it does without a trainer
     assert calls.index("stop") < calls.index("flush")
+
+
+# --- the updates in a learner process -------------------------------------------------------------
+
+
+def _process(**kw):
+    import functools
+
+    from curio.robot.learner import LearnerProcess
+
+    return LearnerProcess(functools.partial(Agent, **kw), nice=19)
+
+
+def test_a_learner_process_learns_what_the_thread_learns(tmp_path):
+    """The same updates, drawn from the same keys, on a thread and in a process: the same
+    networks; the process is started by `warm` and ends when its parent's socket closes."""
+    runs = {}
+    for name, beside in (("thread", None), ("process", _process(noise=True))):
+        loop, learning, _link, _calls = _loop(tmp_path / name, Agent(noise=True), beside=beside)
+        summary = _run_until(loop, lambda learning=learning: learning.updates >= 3)
+        assert summary.reason == "stop" and learning.error is None, learning.error
+        runs[name] = (learning, log.read(tmp_path / name / "log").records)
+        if beside is not None:
+            assert beside.ready_s is not None and beside.compute_ms is not None
+            assert learning.summary()["beside"] == "process"
+            assert learning.summary()["process"]["nice"] == 19
+            # its socket's end is its parent's end, however the parent ends: the socket closes
+            # alone (no message, no close) and the child exits 0 at once
+            beside._sock.close()
+            assert beside._proc.wait(30.0) == 0
+            assert learning.close() is None and beside.close() == 0
+    # every logged params value is one of the chain p_u = p_{u-1} + 1 + U(fold_in(key, u)),
+    # the chain both learners compute from the same key (two posts may reach the loop between
+    # the same two cycles, so a value may be skipped)
+    key = runs["thread"][0].key
+    chain = [0.0]
+    for u in range(100):
+        _, k_learn = jax.random.split(jax.random.fold_in(key, u))
+        chain.append(chain[-1] + 1.0 + float(jax.random.uniform(k_learn)))
+    for name, (_, records) in runs.items():
+        seen = np.unique(records["params"])
+        assert seen.size >= 2, name
+        nearest = np.abs(seen[:, None] - np.asarray(chain)[None, :]).min(axis=1)
+        np.testing.assert_allclose(nearest, 0.0, atol=1e-5, err_msg=f"{name}: {seen}")
+
+
+def test_a_learner_process_that_fails_is_reported_with_its_traceback(tmp_path):
+    err = io.StringIO()
+    loop, learning, _link, _calls = _loop(tmp_path, Agent(), err=err, beside=_process(fail=True))
+    summary = _run_until(loop, lambda: learning.error is not None and loop.cycle > 10)
+    learning.close()
+    assert summary.reason == "stop" and learning.updates == 0
+    assert learning.error.startswith("LearnerError: the learner process failed during its start")
+    assert "RuntimeError: the update broke" in learning.error  # the child's traceback
+    assert "the learner thread failed after 0 updates" in err.getvalue()
+    assert np.all(log.read(tmp_path / "log").records["params"] == 0)
+
+
+def test_a_learner_process_that_dies_is_reported_and_the_loop_goes_on(tmp_path):
+    import os
+    import signal
+
+    err = io.StringIO()
+    beside = _process()
+    loop, learning, _link, _calls = _loop(tmp_path, Agent(), err=err, beside=beside)
+
+    def kill_after_one():
+        if learning.updates >= 1 and beside._proc.poll() is None:
+            os.kill(beside.pid, signal.SIGKILL)
+        return learning.error is not None
+
+    summary = _run_until(loop, kill_after_one)
+    learning.close()
+    assert summary.reason == "stop" and learning.updates >= 1
+    assert "LearnerError: the learner process" in learning.error
+    assert f"exit status {-signal.SIGKILL}" in learning.error
+    r = log.read(tmp_path / "log").records
+    assert len(r["count"]) == summary.cycles and r["params"][-1] >= 1  # it kept what it had
+
+
+def test_a_learner_process_refuses_a_niceness_out_of_range():
+    from curio.robot.learner import LearnerProcess
+
+    for nice in (-1, 20, 1.5, True):
+        try:
+            LearnerProcess(Agent, nice=nice)
+        except ValueError as exc:
+            assert "nice must be an integer in 0–19" in str(exc)
+        else:
+            raise AssertionError(f"nice={nice!r} was accepted")
