@@ -34,9 +34,11 @@ demo: $(STAMP)
 known-answers: $(STAMP)
 	$(BIN)/curio known-answers --out runs/known_answers
 
-# the suite's processes (pytest-xdist), whole test modules each: 2 fills CI's two cores; each
-# process holds its own JAX (a few GB at most), so more is for machines with memory to spare
-TEST_WORKERS ?= 2
+# the suite's processes (pytest-xdist), whole test modules each. 3 on CI's two cores: the robot's
+# tests wait on real time (a fake Create driving for seconds) and leave a core idle, which a
+# third process fills (the whole suite, side by side: 243 s against 285 s, 248 s against 266 s
+# with 2; BENCHMARKS.md). Each process holds its own JAX (a few GB at most)
+TEST_WORKERS ?= 3
 
 test: $(STAMP) lint
 	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile --durations=20

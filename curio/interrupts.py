@@ -11,9 +11,13 @@ for its whole duration.
 
 `Interrupts` turns SIGINT and SIGTERM into KeyboardInterrupt where the program is, and while it
 is active it watches `sys.unraisablehook`: its own KeyboardInterrupt arriving there (swallowed)
-is delivered again 5 ms later (`_thread.interrupt_main` from a short-lived timer thread; a
+is delivered again 5 ms later (`_thread.interrupt_main` from a short-lived thread; a
 re-delivery from inside the callback would land in it again), until it lands where it can
-propagate. `check()` raises it too, for code that wants to be sure at a given point.
+propagate. A signal handled inside the hook itself (a re-delivery that came while the main
+thread was there, on a loaded machine) is swallowed by Python as well, so the hook catches it
+and schedules the re-delivery all the same; of the re-deliveries scheduled, only the newest
+fires, and none after the context has ended. `check()` raises it too, for code that wants to
+be sure at a given point.
 
 Example:
   >>> with Interrupts() as interrupts:
@@ -27,6 +31,7 @@ import _thread
 import signal
 import sys
 import threading
+import time
 
 __all__ = ["Interrupts"]
 
@@ -47,6 +52,8 @@ class Interrupts:
         self._signals = signals
         self._previous: dict = {}
         self._previous_hook = None
+        self._active = False
+        self._token = 0  # the newest scheduled re-delivery's
 
     def __enter__(self) -> Interrupts:
         if threading.current_thread() is threading.main_thread():
@@ -54,6 +61,7 @@ class Interrupts:
                 self._previous[sig] = signal.signal(sig, self._on_signal)
             self._previous_hook = sys.unraisablehook
             sys.unraisablehook = self._on_unraisable
+            self._active = True
         return self
 
     def __exit__(self, *exc) -> None:
@@ -76,14 +84,29 @@ class Interrupts:
         raise KeyboardInterrupt
 
     def _on_unraisable(self, unraisable) -> None:
-        if isinstance(unraisable.exc_value, KeyboardInterrupt) and self.signalled is not None:
-            # swallowed where it was raised: again in a moment, somewhere it can propagate (a
-            # signal whose handler is the default by then is not delivered at all)
-            threading.Timer(0.005, _thread.interrupt_main, (self.signalled,)).start()
-            return
-        (self._previous_hook or sys.__unraisablehook__)(unraisable)
+        try:
+            if not (isinstance(unraisable.exc_value, KeyboardInterrupt) and self.signalled):
+                (self._previous_hook or sys.__unraisablehook__)(unraisable)
+                return
+        except KeyboardInterrupt:
+            pass  # a signal handled inside this hook: swallowed too, so delivered again below
+        # swallowed where it was raised: again in a moment, somewhere it can propagate (a
+        # signal whose handler is the default by then is not delivered at all)
+        while True:
+            self._token += 1
+            try:
+                _thread.start_new_thread(self._deliver_later, (self._token,))
+                return
+            except KeyboardInterrupt:
+                continue  # one more came in here: the thread scheduled next is the one to fire
+
+    def _deliver_later(self, token: int) -> None:
+        time.sleep(0.005)
+        if token == self._token and self._active and self.signalled is not None:
+            _thread.interrupt_main(self.signalled)
 
     def _restore(self) -> None:
+        self._active = False
         for sig, handler in self._previous.items():
             signal.signal(sig, handler)
         self._previous = {}
