@@ -599,7 +599,10 @@ def _run_prepared(
         )
         loop.wait_ready(rc.startup_timeout_s)
         obs, _, _ = loop.observation()
-        loop.state = agent.init(jax.random.fold_in(key, 0), obs)
+        # jitted: one program, loaded from the compilation cache on a second start, where
+        # its operations one by one took 0.64 s warm and 2.5 s cold (seed A's; 0.15 s and
+        # 0.9 s jitted). The values agree to rounding; `curio replay` reads the logged ones
+        loop.state = jax.jit(agent.init)(jax.random.fold_in(key, 0), obs)
         if rooms:
             print(
                 "curio robot: seed B's agent with "
