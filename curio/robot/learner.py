@@ -192,7 +192,11 @@ class LearnerProcess:
             theirs.close()
         self._sock, self._t0 = mine, time.monotonic()
         key_data = np.asarray(jax.random.key_data(key))
-        _send(mine, ("start", self.factory, jax.device_get(state), key_data, self.nice))
+        try:
+            _send(mine, ("start", self.factory, jax.device_get(state), key_data, self.nice))
+        except OSError:
+            self._reply("start")  # the child is gone already: say why
+            raise
         # compiled before the loop: not traced on the learner thread while the wheels drive
         self._packing = _Packing(jax.device_get(learned))
         self._unpack = self._packing.unpacker()
@@ -246,6 +250,8 @@ class LearnerProcess:
     def _reply(self, during: str):
         try:
             reply = _recv(self._sock)
+        except TimeoutError:
+            raise  # `wait_ready`'s: the child is alive, only slow
         except (EOFError, OSError):
             code = None
             with contextlib.suppress(Exception):
@@ -327,7 +333,10 @@ def _serve(sock: socket.socket) -> int:
         with contextlib.suppress(OSError):
             _send(sock, ("error", traceback.format_exc()))
         return 1
-    _send(sock, ("ready", packing.signature()))
+    try:
+        _send(sock, ("ready", packing.signature()))
+    except OSError:  # the parent went while this compiled
+        return 0
     while True:
         try:
             message = _recv(sock)

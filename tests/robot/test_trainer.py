@@ -236,3 +236,22 @@ def test_a_learner_process_refuses_a_niceness_out_of_range():
             assert "nice must be an integer in 0–19" in str(exc)
         else:
             raise AssertionError(f"nice={nice!r} was accepted")
+
+
+def test_a_learner_process_that_does_not_start_in_time_is_named():
+    from curio.robot.learner import LearnerError
+
+    beside = _process()
+    beside.start(
+        State(count=jnp.int32(0), params=jnp.float32(0.0)),
+        jax.random.key(0),
+        State(count=None, params=jnp.float32(0.0)),
+    )
+    try:
+        beside.wait_ready(timeout=0.001)  # a fresh interpreter with JAX takes seconds
+    except LearnerError as exc:
+        assert "did not start within 0 s" in str(exc)
+    else:
+        raise AssertionError("a start of under 1 ms was reported ready")
+    finally:
+        assert beside.close() is not None  # killed or ended, and not left behind
