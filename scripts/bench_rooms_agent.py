@@ -14,9 +14,11 @@ Figures, ms (after a warm-up that compiles every program):
   lock (or a core).
 
 `--beside process` runs the updates back to back in a second process of their own (its own
-JAX and XLA runtime, on a replay it filled the same way), at `nice --nice` (default 19): what a
-learner process beside the robot's loop would give, where `update` is the learner thread that
-`curio robot --agent rooms` runs today.
+JAX and XLA runtime, on a replay it filled the same way), at `nice --nice` (default 19), with
+no exchange of networks: the bound a learner process can reach, where `update` is the learner
+thread (`[robot] learner_process = false`). `curio robot --agent rooms` runs a learner process
+(`curio.robot.learner`, which also sends the replay and gets the networks back); its own
+figures are in its `metrics.json` (docs/robot.md).
 
 `--beside numpy` or `--beside xla` runs a CPU-bound loop in place of the updates (a 700×700
 NumPy matrix product on its BLAS threads; a jitted 900×900 product chain on XLA's): a load as
