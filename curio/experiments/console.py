@@ -93,6 +93,7 @@ class ChunkBar:
         if first:
             self._write("  compiling the chunk program … ")
         before, hits = self.compile_s, self.cache_hits
+        began = time.perf_counter()
         jax.monitoring.register_event_duration_secs_listener(self._listener)
         jax.monitoring.register_event_listener(self._counter)
         try:
@@ -100,6 +101,9 @@ class ChunkBar:
         finally:
             jax.monitoring.unregister_event_duration_listener(self._listener)
             jax.monitoring.unregister_event_listener(self._counter)
+        # programs compiled at once on several threads report durations that overlap: the
+        # block's compiling is at most its wall time
+        self.compile_s = before + min(self.compile_s - before, time.perf_counter() - began)
         if first:
             # compiled here, loaded from the persistent cache, or already compiled in this process
             took = self.compile_s - before

@@ -346,19 +346,23 @@ def run(
 
     bounds = [*range(0, rc.total, rc.chunk_steps), rc.total]
     chunks = list(itertools.pairwise(bounds))
-    carry = init_all(keys)
-    first = 0
     with Checkpointer(out / "checkpoints") as ckpt:
-        if resume and (latest := ckpt.latest_step()) is not None:
-            carry = _unpack(ckpt.restore(latest, like=_pack(carry)), carry)
-            first = latest + 1
+        latest = ckpt.latest_step() if resume else None
+        first = 0 if latest is None else latest + 1
         bar = console.ChunkBar(len(chunks), first=first, enabled=progress)
+        with bar.chunk():  # the bar's first: it compiles the programs
+            carry, compiled = _compile(init_all, chunk_all, keys, control, rc.chunk_steps)
+        if latest is not None:
+            carry = _unpack(ckpt.restore(latest, like=_pack(carry)), carry)
         for index in range(first, len(chunks)):
             if stop_after_chunks is not None and index >= stop_after_chunks:
                 return None
             start, end = chunks[index]
-            with bar.chunk():  # the first one compiles
-                carry, (series, worlds) = chunk_all(carry, start, end - start, keys, control)
+            with bar.chunk():
+                if end - start == rc.chunk_steps:
+                    carry, (series, worlds) = compiled(carry, start, keys, control)
+                else:  # a shorter last chunk: its own program
+                    carry, (series, worlds) = chunk_all(carry, start, end - start, keys, control)
                 series = (*series, _truth(truth_all, worlds, start, end, rc))
             arrays = {name: np.asarray(v) for name, v in zip(sm.RUN_KEYS, series, strict=True)}
             tmp = out / "chunks" / f".chunk_{index:05d}.npz"
@@ -388,6 +392,36 @@ def run(
         plots.plot_figure3(ts, schedule, out / "figure3.png")
         plots.plot_relearning(ts, schedule, out / "relearning.png")
     return metrics
+
+
+def _compile(init_all, chunk_all, keys, control, steps: int):
+    """The runs' first carry, and the chunk program of `steps` steps compiled for it.
+
+    The two programs compile at once, the initialisation's on a thread of its own: XLA's
+    compile releases the interpreter lock, and each is traced only once (the chunk's from the
+    initialisation's output shapes). One after the other, a first run (an empty compilation
+    cache) spent 3.9 s on the initialisation and 4.8 s on the chunk before its first chunk ran.
+    """
+    import threading
+
+    lowered = init_all.lower(keys)
+    box: dict[str, Any] = {}
+
+    def compile_init():
+        try:
+            box["init"] = lowered.compile()
+        except BaseException as exc:  # raised again on the caller's thread
+            box["error"] = exc
+
+    thread = threading.Thread(target=compile_init, name="curio-compile-init", daemon=True)
+    thread.start()
+    try:
+        chunk = chunk_all.lower(lowered.out_info, 0, steps, keys, control).compile()
+    finally:
+        thread.join()
+    if "error" in box:
+        raise box["error"]
+    return box["init"](keys), chunk
 
 
 def surprise_held(horde_state, measured):

@@ -60,10 +60,28 @@ def test_a_program_loaded_from_the_persistent_cache_says_so(clock):
     with bar.chunk():
         jax.monitoring.record_event(console.CACHE_HIT_EVENT)
         jax.monitoring.record_event_duration_secs(COMPILE, 0.5)
+        clock.now += 0.6
     assert (
         out.getvalue()
         == "  compiling the chunk program … 0.5 s (loaded from the compilation cache)\n"
     )
+
+
+def test_programs_compiled_at_once_count_as_the_time_they_took(clock):
+    """Two programs compiled on two threads at once report 6 s and 5 s in 7 s of wall time:
+    the compiling is 7 s, not 11, and the running time after it is not below zero."""
+    out = io.StringIO()
+    bar = console.ChunkBar(3, stream=out)
+    with bar.chunk():
+        jax.monitoring.record_event_duration_secs(COMPILE, 6.0)
+        jax.monitoring.record_event_duration_secs(COMPILE, 5.0)
+        clock.now += 7.0
+    assert bar.compile_s == 7.0
+    assert out.getvalue() == "  compiling the chunk program … 7.0 s\n"
+    with bar.chunk():
+        clock.now += 2.0
+    bar.done(1)
+    assert bar.running_s() == 2.0 and bar.eta_s() == 4.0
 
 
 def test_a_resumed_run_counts_only_its_own_chunks(clock):
