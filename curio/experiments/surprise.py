@@ -350,8 +350,10 @@ def run(
         latest = ckpt.latest_step() if resume else None
         first = 0 if latest is None else latest + 1
         bar = console.ChunkBar(len(chunks), first=first, enabled=progress)
+        # the chunk program for the length of the first chunk to run (all but a shorter last)
+        steps = chunks[first][1] - chunks[first][0] if first < len(chunks) else None
         with bar.chunk():  # the bar's first: it compiles the programs
-            carry, compiled = _compile(init_all, chunk_all, keys, control, rc.chunk_steps)
+            carry, compiled = _compile(init_all, chunk_all, keys, control, steps)
         if latest is not None:
             carry = _unpack(ckpt.restore(latest, like=_pack(carry)), carry)
         for index in range(first, len(chunks)):
@@ -359,7 +361,7 @@ def run(
                 return None
             start, end = chunks[index]
             with bar.chunk():
-                if end - start == rc.chunk_steps:
+                if end - start == steps:
                     carry, (series, worlds) = compiled(carry, start, keys, control)
                 else:  # a shorter last chunk: its own program
                     carry, (series, worlds) = chunk_all(carry, start, end - start, keys, control)
@@ -394,8 +396,9 @@ def run(
     return metrics
 
 
-def _compile(init_all, chunk_all, keys, control, steps: int):
-    """The runs' first carry, and the chunk program of `steps` steps compiled for it.
+def _compile(init_all, chunk_all, keys, control, steps: int | None):
+    """The runs' first carry, and the chunk program of `steps` steps compiled for it (None:
+    no chunk to run, and no chunk program).
 
     The two programs compile at once, the initialisation's on a thread of its own: XLA's
     compile releases the interpreter lock, and each is traced only once (the chunk's from the
@@ -415,8 +418,10 @@ def _compile(init_all, chunk_all, keys, control, steps: int):
 
     thread = threading.Thread(target=compile_init, name="curio-compile-init", daemon=True)
     thread.start()
+    chunk = None
     try:
-        chunk = chunk_all.lower(lowered.out_info, 0, steps, keys, control).compile()
+        if steps is not None:
+            chunk = chunk_all.lower(lowered.out_info, 0, steps, keys, control).compile()
     finally:
         thread.join()
     if "error" in box:
