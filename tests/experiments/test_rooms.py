@@ -591,3 +591,43 @@ def test_end_to_end_on_a_tiny_config(tmp_path, capsys):
     bad = _write(tmp_path, "[pretrain]\nbatch = -1\n", "bad.toml")
     assert cli.main(["rooms", "--config", str(bad), "--out", str(tmp_path / "r2")]) == 2
     assert not (tmp_path / "r2").exists()
+
+
+def test_the_pure_phases_vmap_over_seeds(tmp_path):
+    """Collecting demonstrations, pre-training (the curiosity module, imitation) and the
+    evaluation are pure functions of a key and their inputs: vmapped over three seeds' keys
+    they give what each seed gives alone (to rounding: the vmapped programs are other
+    programs). The phases' drivers (`imitate`'s DAgger rounds, `curious`'s chunks) loop on the
+    host between them, with progress lines, and are not vmapped."""
+    setup = _phases(rooms.with_world_speeds(rooms.load_config(_write(tmp_path, TINY))))
+    keys = jax.random.split(jax.random.key(11), 3)
+    decisions = 20
+    demo, entered = jax.vmap(lambda k: rooms.collect_demonstrations(k, setup, decisions))(keys)
+    state0 = setup.learner.init(jax.random.key(0))
+    for i, k in enumerate(keys):
+        one, one_entered = rooms.collect_demonstrations(k, setup, decisions)
+        np.testing.assert_array_equal(demo.action[i], one.action)
+        np.testing.assert_array_equal(demo.image[i], one.image)
+        np.testing.assert_array_equal(entered[i], one_entered)
+    from curio.experiments.rooms.pretraining import flat
+
+    memory = replay.add(replay.init(400), flat(jax.tree.map(lambda x: x[0], demo)))
+
+    def pretrain(k):
+        return rooms.model_updates(k, state0, memory, learner=setup.learner, steps=3, batch=8)
+
+    def imitate(k):
+        return rooms.imitation_updates(k, state0, memory, learner=setup.learner, steps=3, batch=8)
+
+    _, (ae, _) = jax.vmap(pretrain)(keys)
+    _, imitation = jax.vmap(imitate)(keys)
+    for i, k in enumerate(keys):
+        np.testing.assert_allclose(ae[i], pretrain(k)[1][0], rtol=1e-4, atol=1e-6)
+        np.testing.assert_allclose(imitation[i], imitate(k)[1], rtol=1e-4, atol=1e-6)
+    assert not np.allclose(ae[0], ae[1])  # the seeds' minibatches differ
+    q = state0.q
+    rooms_in, poses = jax.vmap(lambda k: rooms.evaluate(k, q, setup=setup, kind="q"))(keys)
+    for i, k in enumerate(keys):
+        one_rooms, one_poses = rooms.evaluate(k, q, setup=setup, kind="q")
+        np.testing.assert_array_equal(rooms_in[i], one_rooms)
+        np.testing.assert_allclose(poses[i], one_poses, atol=1e-5)
