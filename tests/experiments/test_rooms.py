@@ -594,11 +594,12 @@ def test_end_to_end_on_a_tiny_config(tmp_path, capsys):
 
 
 def test_the_pure_phases_vmap_over_seeds(tmp_path):
-    """Collecting demonstrations, pre-training (the curiosity module, imitation) and the
-    evaluation are pure functions of a key and their inputs: vmapped over three seeds' keys
-    they give what each seed gives alone (to rounding: the vmapped programs are other
-    programs). The phases' drivers (`imitate`'s DAgger rounds, `curious`'s chunks) loop on the
-    host between them, with progress lines, and are not vmapped."""
+    """Collecting demonstrations, pre-training (the curiosity module, imitation), an update of
+    the curious phase and the evaluation are pure functions of a key and their inputs:
+    vmapped over three seeds' keys they give what each seed gives alone (to rounding: the
+    vmapped programs are other programs). The phases' drivers (`imitate`'s DAgger rounds,
+    `curious`'s chunks) loop on the host between them, with progress lines, and are not
+    vmapped."""
     setup = _phases(rooms.with_world_speeds(rooms.load_config(_write(tmp_path, TINY))))
     keys = jax.random.split(jax.random.key(11), 3)
     decisions = 20
@@ -625,6 +626,22 @@ def test_the_pure_phases_vmap_over_seeds(tmp_path):
         np.testing.assert_allclose(ae[i], pretrain(k)[1][0], rtol=1e-4, atol=1e-6)
         np.testing.assert_allclose(imitation[i], imitate(k)[1], rtol=1e-4, atol=1e-6)
     assert not np.allclose(ae[0], ae[1])  # the seeds' minibatches differ
+    # the curious phase's update, over three seeds' keys and carries
+    cc = setup.config.curiosity
+    fresh = jax.vmap(setup.env_fixed.reset)(jax.random.split(jax.random.key(5), cc.worlds))
+    carry = (state0, replay.init(cc.memories), fresh, jnp.zeros((cc.worlds, 2), jnp.float32))
+    carries = jax.tree.map(lambda x: jnp.stack([x] * 3), carry)
+
+    def update(k, c):
+        return rooms.curious_update(
+            k, c, jnp.int32(0), fresh, setup=setup, learner=setup.curious_learner
+        )
+
+    _, (info, online, _) = jax.vmap(update)(keys, carries)
+    for i, k in enumerate(keys):
+        _, (one_info, one_online, _) = update(k, carry)
+        np.testing.assert_allclose(info.q_loss[i], one_info.q_loss, rtol=1e-4, atol=1e-6)
+        np.testing.assert_allclose(online[i], one_online, rtol=1e-4, atol=1e-6)
     q = state0.q
     rooms_in, poses = jax.vmap(lambda k: rooms.evaluate(k, q, setup=setup, kind="q"))(keys)
     for i, k in enumerate(keys):
