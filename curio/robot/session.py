@@ -636,7 +636,13 @@ def _run_prepared(
             f"{'keyboard' if teleop else 'agent'} step ...",
             file=err,
         )
+        compile_t0 = time.perf_counter()
         loop.warm()
+        print(
+            f"curio robot: compiled in {time.perf_counter() - compile_t0:.1f} s "
+            "(the step and its hold; from the compilation cache where it held them)",
+            file=err,
+        )
         start_signals.check()  # a Ctrl-C during the compile, if something caught its raise
         view = view and not teleop  # the live view shows the agent's predictions
         if view:
