@@ -353,7 +353,10 @@ def run(
         # the chunk program for the length of the first chunk to run (all but a shorter last)
         steps = chunks[first][1] - chunks[first][0] if first < len(chunks) else None
         with bar.chunk():  # the bar's first: it compiles the programs
-            carry, compiled = _compile(init_all, chunk_all, keys, control, steps)
+            carry, compiled, worlds_info = _compile(init_all, chunk_all, keys, control, steps)
+        # the truth's roll-outs compile beside the chunks after the first (which comes as soon
+        # as it can); the first chunks do not sample the truth
+        truth = _Ahead(truth_all, worlds_info)
         if latest is not None:
             carry = _unpack(ckpt.restore(latest, like=_pack(carry)), carry)
         for index in range(first, len(chunks)):
@@ -365,13 +368,14 @@ def run(
                     carry, (series, worlds) = compiled(carry, start, keys, control)
                 else:  # a shorter last chunk: its own program
                     carry, (series, worlds) = chunk_all(carry, start, end - start, keys, control)
-                series = (*series, _truth(truth_all, worlds, start, end, rc))
+                series = (*series, _truth(truth, worlds, start, end, rc))
             arrays = {name: np.asarray(v) for name, v in zip(sm.RUN_KEYS, series, strict=True)}
             tmp = out / "chunks" / f".chunk_{index:05d}.npz"
             np.savez(tmp, **arrays)
             tmp.rename(out / "chunks" / f"chunk_{index:05d}.npz")  # whole, or not there
             ckpt.save(index, _pack(carry))
             bar.done(index + 1)
+            truth.start()
 
     parts = [np.load(out / "chunks" / f"chunk_{i:05d}.npz") for i in range(len(chunks))]
     ts = {}
@@ -418,15 +422,63 @@ def _compile(init_all, chunk_all, keys, control, steps: int | None):
 
     thread = threading.Thread(target=compile_init, name="curio-compile-init", daemon=True)
     thread.start()
-    chunk = None
+    chunk = worlds = None
     try:
         if steps is not None:
-            chunk = chunk_all.lower(lowered.out_info, 0, steps, keys, control).compile()
+            chunk_lowered = chunk_all.lower(lowered.out_info, 0, steps, keys, control)
+            chunk, worlds = chunk_lowered.compile(), chunk_lowered.out_info[1][1]
     finally:
         thread.join()
     if "error" in box:
         raise box["error"]
-    return box["init"](keys), chunk
+    return box["init"](keys), chunk, worlds
+
+
+class _Ahead:
+    """The truth's roll-out program (`truth_all`) compiled on a thread (`start`, after the first
+    chunk) while the next chunks run, which sample no truth (it starts `truth_lead` steps
+    before the load); called, it waits for that compile and runs the compiled program. Traced
+    and compiled where it was first needed, it held a cold run up for seconds at the chunk
+    that first samples the truth.
+
+    Args:
+      truth_all: the jitted roll-outs (`_make`'s).
+      worlds: the shapes of a chunk's world states (None: nothing compiled ahead, and calls go
+        to `truth_all`).
+    """
+
+    def __init__(self, truth_all, worlds):
+        self._jitted, self._compiled, self._error = truth_all, None, None
+        self._worlds, self._thread = worlds, None
+
+    def start(self) -> None:
+        """Begin the compile (once; nothing where there are no shapes to compile for)."""
+        import threading
+
+        worlds, self._worlds = self._worlds, None
+        if worlds is None:
+            return
+        truth_all = self._jitted
+        index = jax.ShapeDtypeStruct((_TRUTH_BLOCK,), jnp.int32)
+
+        def compile_ahead():
+            try:
+                picked = jax.eval_shape(_pick, worlds, index)
+                self._compiled = truth_all.lower(picked).compile()
+            except BaseException as exc:  # raised again where the truth is first needed
+                self._error = exc
+
+        self._thread = threading.Thread(target=compile_ahead, name="curio-truth", daemon=True)
+        self._thread.start()
+
+    def __call__(self, picked):
+        self.start()  # the truth is needed before the compile was begun: begin it, and wait
+        if self._thread is not None:
+            self._thread.join()
+            self._thread = None
+            if self._error is not None:
+                raise self._error
+        return (self._compiled or self._jitted)(picked)
 
 
 def surprise_held(horde_state, measured):
