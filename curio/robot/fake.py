@@ -67,7 +67,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from curio.robot import oi, types
+from curio.robot import child, oi, types
 from curio.robot.faults import AGENT_KINDS, FAULT_KINDS, SAFETY_KINDS, FaultSpec, plan_faults
 
 __all__ = [
@@ -457,12 +457,7 @@ def _child_env(environ) -> dict[str, str]:
         "intra_op_parallelism_threads=1"
     ).strip()
     env.setdefault("JAX_PLATFORMS", "cpu")
-    jax = sys.modules.get("jax")  # not imported by a script that drives the fake without JAX
-    cache = jax.config.jax_compilation_cache_dir if jax is not None else None
-    if cache and not env.get("JAX_COMPILATION_CACHE_DIR"):
-        env["JAX_COMPILATION_CACHE_DIR"] = str(cache)
-        env["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"  # every program, as the caller's
-    return env
+    return child.with_compile_cache(env)
 
 
 # --- the child's side ---------------------------------------------------------------------------

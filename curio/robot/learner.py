@@ -41,6 +41,8 @@ import sys
 import time
 from typing import Any
 
+from curio.robot import child
+
 __all__ = ["LearnerError", "LearnerProcess"]
 
 READY_TIMEOUT_S = 300.0  # the child's start: a fresh interpreter, JAX, the update's compile
@@ -136,8 +138,6 @@ class LearnerProcess:
         `functools.partial(RoomsAgent, agent_config, learner_config)`: pre-trained networks
         come with the first state, not with the factory).
       nice: the child's niceness, 0–19 (19: it runs only where the loop leaves a core idle).
-      threads: XLA's CPU threads in the child: None leaves XLA's default (every core); 1 runs
-        the update on one core.
 
     Attributes:
       pid: the child's process id (None before `start`).
@@ -145,14 +145,10 @@ class LearnerProcess:
       compute_ms: the newest update's time inside the child, ms.
     """
 
-    def __init__(self, factory, *, nice: int = 19, threads: int | None = None):
+    def __init__(self, factory, *, nice: int = 19):
         if isinstance(nice, bool) or not isinstance(nice, int) or not 0 <= nice <= 19:
             raise ValueError(f"nice must be an integer in 0–19, got {nice!r}")
-        if threads is not None and (
-            isinstance(threads, bool) or not isinstance(threads, int) or threads < 1
-        ):
-            raise ValueError(f"threads must be None or a positive integer, got {threads!r}")
-        self.factory, self.nice, self.threads = factory, nice, threads
+        self.factory, self.nice = factory, nice
         self._sock: socket.socket | None = None
         self._proc: subprocess.Popen | None = None
         self._t0 = 0.0
@@ -182,7 +178,7 @@ class LearnerProcess:
                 [sys.executable, "-m", "curio.robot.learner", str(theirs.fileno())],
                 pass_fds=(theirs.fileno(),),
                 stdin=subprocess.DEVNULL,
-                env=_child_env(os.environ, self.threads),
+                env=child.with_compile_cache(dict(os.environ)),
                 start_new_session=True,  # Ctrl-C is the parent's; the child ends with its socket
             )
         except OSError as exc:
@@ -198,9 +194,10 @@ class LearnerProcess:
             self._reply("start")  # the child is gone already: say why
             raise
         # compiled before the loop: not traced on the learner thread while the wheels drive
-        self._packing = _Packing(jax.device_get(learned))
+        learned = jax.device_get(learned)
+        self._packing = _Packing(learned)
         self._unpack = self._packing.unpacker()
-        jax.block_until_ready(self._unpack(self._packing.pack(jax.device_get(learned))))
+        jax.block_until_ready(self._unpack(self._packing.pack(learned)))
 
     def wait_ready(self, timeout: float = READY_TIMEOUT_S) -> None:
         """Block until the child has compiled its update. Raises LearnerError on its failure."""
@@ -278,24 +275,6 @@ class LearnerProcess:
         except subprocess.TimeoutExpired:
             self._proc.kill()
             return self._proc.wait()
-
-
-def _child_env(environ, threads: int | None) -> dict[str, str]:
-    """The child's environment: `environ`, with XLA on `threads` CPU threads where given, and
-    the parent's persistent compilation cache (so a second start loads the update's programs
-    instead of compiling them)."""
-    env = dict(environ)
-    if threads is not None:
-        env["XLA_FLAGS"] = (
-            f"{env.get('XLA_FLAGS', '')} --xla_cpu_multi_thread_eigen={str(threads > 1).lower()} "
-            f"intra_op_parallelism_threads={threads}"
-        ).strip()
-    jax = sys.modules.get("jax")
-    cache = jax.config.jax_compilation_cache_dir if jax is not None else None
-    if cache and not env.get("JAX_COMPILATION_CACHE_DIR"):
-        env["JAX_COMPILATION_CACHE_DIR"] = str(cache)
-        env["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"
-    return env
 
 
 # --- the child's side ---------------------------------------------------------------------------
