@@ -126,13 +126,7 @@ def main(argv=None) -> int:
     update_ms, stop = [], threading.Event()
 
     def learner():
-        k = 0
-        while not stop.is_set():
-            t0 = time.perf_counter()
-            learned, _ = learn(state, sample(state, jax.random.key(k)), jax.random.key(k + 1))
-            jax.block_until_ready(learned)
-            update_ms.append((time.perf_counter() - t0) * 1e3)
-            k += 2
+        _updates(state, learn, sample, stop, update_ms)
 
     def numpy_load():
         a = np.random.default_rng(0).normal(size=(700, 700))
@@ -205,15 +199,21 @@ def _learner_child(state, learn, sample) -> int:
     done = threading.Event()
     threading.Thread(target=lambda: (sys.stdin.read(), done.set()), daemon=True).start()
     print("ready", flush=True)
-    times, k = [], 0
-    while not done.is_set():
+    times = []
+    _updates(state, learn, sample, done, times)
+    print(json.dumps(times), flush=True)
+    return 0
+
+
+def _updates(state, learn, sample, stop: threading.Event, times: list) -> None:
+    """Updates (`sample` + `learn`) back to back until `stop` is set; each one's ms into `times`."""
+    k = 0
+    while not stop.is_set():
         t0 = time.perf_counter()
         learned, _ = learn(state, sample(state, jax.random.key(k)), jax.random.key(k + 1))
         jax.block_until_ready(learned)
         times.append((time.perf_counter() - t0) * 1e3)
         k += 2
-    print(json.dumps(times), flush=True)
-    return 0
 
 
 if __name__ == "__main__":

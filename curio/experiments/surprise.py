@@ -15,6 +15,7 @@ a Monte-Carlo estimate of the discounted current that the rotation GVF predicts 
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import itertools
@@ -409,29 +410,43 @@ def _compile(init_all, chunk_all, keys, control, steps: int | None):
     initialisation's output shapes). One after the other, a first run (an empty compilation
     cache) spent 3.9 s on the initialisation and 4.8 s on the chunk before its first chunk ran.
     """
-    import threading
-
     lowered = init_all.lower(keys)
-    box: dict[str, Any] = {}
-
-    def compile_init():
-        try:
-            box["init"] = lowered.compile()
-        except BaseException as exc:  # raised again on the caller's thread
-            box["error"] = exc
-
-    thread = threading.Thread(target=compile_init, name="curio-compile-init", daemon=True)
-    thread.start()
+    init = _on_thread(lowered.compile, "curio-compile-init")
     chunk = worlds = None
     try:
         if steps is not None:
             chunk_lowered = chunk_all.lower(lowered.out_info, 0, steps, keys, control)
             chunk, worlds = chunk_lowered.compile(), chunk_lowered.out_info[1][1]
-    finally:
+    except BaseException:
+        with contextlib.suppress(BaseException):
+            init()  # joined; the chunk's error is the one raised
+        raise
+    return init()(keys), chunk, worlds
+
+
+def _on_thread(fn, name: str):
+    """Start `fn()` on a thread; returns `wait() -> fn's result`, which joins it and raises
+    on the caller's thread what `fn` raised."""
+    import threading
+
+    box: dict[str, Any] = {}
+
+    def run():
+        try:
+            box["result"] = fn()
+        except BaseException as exc:
+            box["error"] = exc
+
+    thread = threading.Thread(target=run, name=name, daemon=True)
+    thread.start()
+
+    def wait():
         thread.join()
-    if "error" in box:
-        raise box["error"]
-    return box["init"](keys), chunk, worlds
+        if "error" in box:
+            raise box["error"]
+        return box["result"]
+
+    return wait
 
 
 class _Ahead:
@@ -448,37 +463,25 @@ class _Ahead:
     """
 
     def __init__(self, truth_all, worlds):
-        self._jitted, self._compiled, self._error = truth_all, None, None
-        self._worlds, self._thread = worlds, None
+        self._program, self._worlds, self._wait = truth_all, worlds, None
 
     def start(self) -> None:
         """Begin the compile (once; nothing where there are no shapes to compile for)."""
-        import threading
-
         worlds, self._worlds = self._worlds, None
         if worlds is None:
             return
-        truth_all = self._jitted
         index = jax.ShapeDtypeStruct((_TRUTH_BLOCK,), jnp.int32)
-
-        def compile_ahead():
-            try:
-                picked = jax.eval_shape(_pick, worlds, index)
-                self._compiled = truth_all.lower(picked).compile()
-            except BaseException as exc:  # raised again where the truth is first needed
-                self._error = exc
-
-        self._thread = threading.Thread(target=compile_ahead, name="curio-truth", daemon=True)
-        self._thread.start()
+        truth_all = self._program
+        self._wait = _on_thread(
+            lambda: truth_all.lower(jax.eval_shape(_pick, worlds, index)).compile(),
+            "curio-truth",
+        )
 
     def __call__(self, picked):
         self.start()  # the truth is needed before the compile was begun: begin it, and wait
-        if self._thread is not None:
-            self._thread.join()
-            self._thread = None
-            if self._error is not None:
-                raise self._error
-        return (self._compiled or self._jitted)(picked)
+        if self._wait is not None:
+            self._program, self._wait = self._wait(), None
+        return self._program(picked)
 
 
 def surprise_held(horde_state, measured):

@@ -103,23 +103,18 @@ class Learning:
         state = self.current()
         if not self.agent.ready(state, self.updates):
             return False
+        t0 = time.perf_counter()
         if self.beside is not None:
-            t0 = time.perf_counter()
             # the learned networks come back on the device (not copied from the host at every
             # cycle's call)
-            learned, self.last = self.beside.update(self.agent.for_learner(state), self.updates)
-            learned = jax.block_until_ready(learned)
-            self.update_ms.append((time.perf_counter() - t0) * 1e3)
-            self.post(lambda s, new=learned: self.agent.swap(s, new))
-            self.updates += 1
-            return True
-        work = state if self._mine is None else self.agent.swap(state, self._mine)
-        k_sample, k_learn = jax.random.split(jax.random.fold_in(self.key, self.updates))
-        t0 = time.perf_counter()
-        learned, info = self._learn(work, self._sample(work, k_sample), k_learn)
+            learned, info = self.beside.update(self.agent.for_learner(state), self.updates)
+        else:
+            work = state if self._mine is None else self.agent.swap(state, self._mine)
+            k_sample, k_learn = jax.random.split(jax.random.fold_in(self.key, self.updates))
+            learned, info = self._learn(work, self._sample(work, k_sample), k_learn)
+            self._mine = learned
         learned, self.last = jax.block_until_ready(learned), jax.device_get(info)
         self.update_ms.append((time.perf_counter() - t0) * 1e3)
-        self._mine = learned
         self.post(lambda s, new=learned: self.agent.swap(s, new))
         self.updates += 1
         return True
