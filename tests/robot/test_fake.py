@@ -47,6 +47,14 @@ class Port:
                     break  # the pty went away
         return bytes(out)
 
+    def read_exactly(self, count: int, timeout: float = 3.0) -> bytes:
+        """Wait for `count` bytes (a fixed short read misses an answer when the fake is slow)."""
+        out, end = bytearray(), time.monotonic() + timeout
+        while len(out) < count and (left := end - time.monotonic()) > 0:
+            if select.select([self.fd], [], [], left)[0]:
+                out += os.read(self.fd, count - len(out))
+        return bytes(out)
+
     def frames(self, seconds: float) -> list[dict[int, int]]:
         return self.parser.feed(self.read(seconds))
 
@@ -107,10 +115,10 @@ def test_sensors_and_query_list_answer_with_data_bytes(port):
     port.read(0.05)
     port.write(oi.safe())
     port.write(oi.sensors(35))
-    assert port.read(0.1) == bytes([2])
+    assert port.read_exactly(1) == bytes([2])
     port.write(oi.query_list([22, 23, 26, 24]))
-    data = port.read(0.1)
-    assert len(data) == 2 + 2 + 2 + 1
+    data = port.read_exactly(2 + 2 + 2 + 1)
+    assert len(data) == 2 + 2 + 2 + 1 and port.read(0.05) == b""  # and nothing more
     voltage, current = oi.packet(22).decode(data[0:2]), oi.packet(23).decode(data[2:4])
     assert 13000 < voltage < 17000 and current < 0  # a charged pack, discharging at rest
     assert oi.packet(26).decode(data[4:6]) == 3000
@@ -180,7 +188,8 @@ def test_a_stall_sends_nothing_then_reports_the_motion_it_missed(robot, port):
     frames = port.frames_until(2)
     port.write(oi.drive_direct(0, 0))
     stall = next(e for e in robot.events()[::-1] if e["kind"] == "stall")
-    assert stall["t_start"] < t and stall["t_end"] - stall["t_start"] >= 0.3
+    # t_end is now + 0.3 in floats until the end is reported, which can fall an ulp short
+    assert stall["t_start"] < t and stall["t_end"] - stall["t_start"] >= 0.3 - 1e-9
     # the first frame after it carries the angle turned during it (~20 steps of 1.46°)
     assert frames[0][20] >= 15
 

@@ -566,12 +566,11 @@ def test_checkpoints_are_written_beside_the_loop_and_at_the_end(tmp_path):
         steps = [s for s, _ in saved]
         assert len(steps) >= 3 and steps == sorted(set(steps))  # increasing, none twice
         assert {name for _, name in saved[:-1]} == {"curio-checkpoint"}  # beside the loop
-        # the last cycle's state is saved: at the end, or beside the loop where the stop came
-        # before another cycle ran (a loaded machine), and then the end's save of that same
-        # step is not written twice
+        # the last cycle's state is saved: at the end, or beside the loop where that save came
+        # after the stop was asked for and before the loop ended (a loaded machine: the third
+        # save or a fourth), and then the end's save of that same step is not written twice
         assert saved[-1][0] == summary.cycles - 1
-        if saved[-1][1] != "MainThread":
-            assert len(saved) == 3 and saved[-1][1] == "curio-checkpoint"
+        assert saved[-1][1] in ("MainThread", "curio-checkpoint")
         like = {"0000": jnp.int32(0)}
         assert int(ckpt.restore(ckpt.latest_step(), like)["0000"]) == summary.cycles
 
