@@ -30,6 +30,13 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     parser.add_argument("--overwrite", action="store_true", help="replace a run already in --out")
     parser.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     parser.add_argument(
+        "--seeds",
+        type=int,
+        default=1,
+        help="run seeds SEED … SEED+N−1 in turn (SEED: the config's), each into OUT/seed_S/, "
+        "and summarise their spread in OUT/metrics.json and OUT/rooms_seeds.png",
+    )
+    parser.add_argument(
         "--teleop",
         metavar="FILE.npz",
         help="keyboard tele-operation (q/a left wheel up/down, e/d right, x quit): record here",
@@ -57,11 +64,17 @@ def _run(args: argparse.Namespace) -> int:
         n = rooms.teleop(target, decisions=args.teleop_decisions, config=config)
         print(f"recorded {n} decisions in {target}" if n else "nothing recorded")
         return 0
+    if args.seeds < 1:
+        print(f"curio rooms: --seeds must be at least 1, got {args.seeds}", file=sys.stderr)
+        return 2
     ev = config.evaluation
     print(
         f"Seed B's rooms experiment: policies {', '.join(ev.policies)}; {ev.runs} runs of "
         f"{ev.seconds:.0f} s each"
+        + (f"; seeds {config.seed}–{config.seed + args.seeds - 1}" if args.seeds > 1 else "")
     )
+    if args.seeds > 1:
+        return _run_seeds(args, config)
     try:
         metrics = rooms.run(
             config,
@@ -88,4 +101,41 @@ def _run(args: argparse.Namespace) -> int:
         print(line)
     print(f"Random rate {metrics['random_rate']:.3f}; paper's M = 4.75 of 6")
     print(f"Figures and metrics in {args.out}; {metrics['timings_s']['total']:.0f} s")
+    return 0
+
+
+def _run_seeds(args: argparse.Namespace, config) -> int:
+    from curio.experiments import rooms
+
+    try:
+        summary = rooms.run_seeds(
+            config,
+            args.out,
+            args.seeds,
+            overwrite=args.overwrite,
+            config_text=pathlib.Path(args.config).read_text(),
+            progress=not args.quiet,
+        )
+    except ValueError as err:
+        print(f"curio rooms: {err}", file=sys.stderr)
+        return 2
+    n = len(summary["seeds"])
+    print(
+        f"  {'policy':<20} {'rooms of 6, mean ± sd over seeds [min, max]':>44}   "
+        f"seeds ≥ M   while learning"
+    )
+    for name, m in summary["rooms"].items():
+        line = (
+            f"  {name:<20} {m['mean']:13.2f} ± {m['sd']:4.2f} [{m['min']:4.2f}, {m['max']:4.2f}]"
+            f"{'':>13} {m['seeds_reaching_paper_M']:>3}/{n}"
+        )
+        learning = summary["rooms_while_learning"].get(name)
+        if learning:
+            line += (
+                f"   {learning['mean']:4.2f} ± {learning['sd']:4.2f} "
+                f"({learning['seeds_reaching_paper_M']}/{n} ≥ M)"
+            )
+        print(line)
+    print(f"Paper's M = {summary['paper_M']} of 6; one dot a seed in {args.out}/rooms_seeds.png")
+    print(f"Each seed's run in {args.out}/seed_S/; {summary['timings_s']['total']:.0f} s")
     return 0

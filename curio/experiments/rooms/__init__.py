@@ -35,6 +35,7 @@ Files, one job each:
 - `metrics.py`, `plots.py`: metrics.json and the figures.
 - `view.py`: the terminal (tele-operation's frame, progress lines).
 - `run.py`: `run`, the whole experiment, and `imitation_stages`.
+- `seeds.py`: `run_seeds`, several seeds in turn (`curio rooms --seeds N`), and their spread.
 
 Every phase is a function of its key and its arrays, with the `Setup` (and the learner) a
 static argument, so the programs compile once per setup.
@@ -87,6 +88,7 @@ from curio.experiments.rooms.pretraining import (
     split_demo,
 )
 from curio.experiments.rooms.run import imitation_stages, run
+from curio.experiments.rooms.seeds import run_seeds, seed_text
 from curio.experiments.rooms.stats import binomial_test, z_test
 from curio.experiments.rooms.worlds import Setup, make_setup, take_action
 
@@ -133,8 +135,10 @@ __all__ = [
     "rooms_entry",
     "rooms_plot",
     "run",
+    "run_seeds",
     "runs_rooms",
     "save_demonstrations",
+    "seed_text",
     "sensed_depth",
     "split_demo",
     "take_action",

@@ -32,7 +32,7 @@ from curio.experiments.rooms.pretraining import (
     split_demo,
 )
 from curio.experiments.rooms.view import log
-from curio.experiments.rooms.worlds import make_setup
+from curio.experiments.rooms.worlds import Setup, make_setup
 from curio.models import replay
 from curio.models.learner import LearnerState
 
@@ -85,6 +85,7 @@ def run(
     overwrite: bool = False,
     config_text: str | None = None,
     progress: bool = True,
+    setup: Setup | None = None,
 ) -> dict[str, Any]:
     """Run every phase and write the run directory.
 
@@ -101,13 +102,21 @@ def run(
         `out` is touched).
       config_text: the TOML text to save (default: written from `config`).
       progress: per-phase progress lines on stderr.
+      setup: the `Setup` to run in, built by `make_setup` from this config or one that differs
+        only in `seed` (several seeds then share its compiled programs); default: built here.
 
     Returns:
       the metrics dict.
+
+    Raises:
+      ValueError: `out` already holds a run and `overwrite` is not set, or `setup` was built
+        for a config that differs from this one in more than its seed.
     """
     from curio.agents.checkpoint import Checkpointer
 
     config = with_world_speeds(config)
+    if setup is not None and setup.config != dataclasses.replace(config, seed=setup.config.seed):
+        raise ValueError("setup was built for another config (only the seed may differ)")
     out = pathlib.Path(out)
     earlier = [out / n for n in ("checkpoints", "metrics.json", "curves.npz") if (out / n).exists()]
     if earlier and not overwrite:
@@ -126,7 +135,7 @@ def run(
 
     timings: dict[str, float] = {}
     started = time.perf_counter()
-    setup = make_setup(config)
+    setup = setup if setup is not None else make_setup(config)
     w, pc, cc = config.world, config.pretrain, config.curiosity
     key = jax.random.key(config.seed)
     k_demo, k_init, k_model, k_imit, k_cur, k_eval = jax.random.split(key, 6)

@@ -1,0 +1,201 @@
+"""Several seeds of the rooms experiment (`curio rooms --seeds N`) and their spread.
+
+One seed's rooms count is an anecdote: a closed-loop run turns rounding into another draw of
+the same experiment, and one network's 16-run mean moves by up to half a room with the runs' ε
+draws alone. `run_seeds` runs seeds `config.seed`, …, `config.seed + N − 1` one after the
+other, each into `OUT/seed_S/` as `curio rooms` with `seed = S` writes it (the same keys, so the
+same numbers as that single run), in one `Setup`, so every phase compiles once for all the
+seeds. Then `OUT/metrics.json` gives each policy's mean rooms per seed and their spread, and
+`OUT/rooms_seeds.png` draws them.
+
+The seeds run in turn, not as one vmapped program: every phase is a pure function of its key
+and vmaps over seeds (`tests/experiments/test_rooms_vmap.py`), but on a CPU the vmapped
+networks' updates are slower to compile and to run. Measured at the test suite's tiny sizes on
+the 2-core CPU machine: one curious update vmapped over 3 seeds compiled in 19 s against 6 s
+for one seed, and ran in 0.21 s against 3 × 0.04 s.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import pathlib
+import re
+import shutil
+import time
+import tomllib
+from typing import Any
+
+import numpy as np
+
+from curio.experiments.rooms.config import RoomsConfig, to_toml, with_world_speeds
+from curio.experiments.rooms.plots import _save
+from curio.experiments.rooms.run import run
+from curio.experiments.rooms.view import log
+from curio.experiments.rooms.worlds import make_setup
+
+PAPER_M = 4.75  # seed B's mean rooms entered of 6 (section III)
+_RUN_FILES = ("checkpoints", "metrics.json", "curves.npz", "rooms_seeds.png")
+
+
+def seed_text(text: str, seed: int) -> str:
+    """A config file's text with its top-level `seed` set to `seed` (added if it has none).
+
+    The rest of the text, comments included, is kept, so each seed's `config.toml` reads as the
+    file the user wrote.
+    """
+    pattern = re.compile(r"^(\s*seed\s*=\s*)(-?\d+)", re.MULTILINE)
+    first_table = re.search(r"^\s*\[", text, re.MULTILINE)
+    head = len(text) if first_table is None else first_table.start()
+    found = pattern.search(text, 0, head)
+    if found is None:
+        out = f"seed = {seed}\n{text}"
+    else:
+        out = f"{text[: found.start(2)]}{seed}{text[found.end(2) :]}"
+    if tomllib.loads(out).get("seed") != seed:  # a form the pattern does not know
+        raise ValueError(f"could not set seed = {seed} in the config's text")
+    return out
+
+
+def spread(per_seed: list[float]) -> dict[str, Any]:
+    """A policy's mean rooms per seed, summarised over the seeds (sd with ddof 1)."""
+    x = np.asarray(per_seed, np.float64)
+    return {
+        "per_seed": [float(v) for v in x],
+        "mean": float(x.mean()),
+        "sd": float(x.std(ddof=1)) if len(x) > 1 else 0.0,
+        "min": float(x.min()),
+        "max": float(x.max()),
+        "seeds_reaching_paper_M": int(np.sum(x >= PAPER_M)),
+        "seeds": len(x),
+    }
+
+
+def seeds_metrics(per_seed: dict[int, dict[str, Any]], timings: dict[str, Any]) -> dict[str, Any]:
+    """The top-level metrics.json of a several-seed run, from each seed's metrics."""
+    seeds = sorted(per_seed)
+    first = per_seed[seeds[0]]
+    out: dict[str, Any] = {"seeds": seeds, "paper_M": PAPER_M, "runs_per_seed": {}}
+    for table in ("rooms", "rooms_while_learning"):
+        out[table] = {
+            policy: spread([per_seed[s][table][policy]["mean"] for s in seeds])
+            for policy, entry in first[table].items()
+            if entry["runs"]
+        }
+        out["runs_per_seed"][table] = {p: e["runs"] for p, e in first[table].items()}
+    out["random_rate"] = spread([per_seed[s]["random_rate"] for s in seeds])
+    out["timings_s"] = timings
+    return out
+
+
+def rooms_seeds_plot(out: pathlib.Path, summary: dict[str, Any]) -> None:
+    """`rooms_seeds.png`: each seed's mean rooms per policy, and the mean ± sd over seeds."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(summary["rooms"])
+    x = np.arange(len(names))
+    fig, ax = plt.subplots(figsize=(7, 3.8))
+    learning = summary["rooms_while_learning"]
+    for side, label, table, color in (
+        (-1, "evaluation (learning off)", summary["rooms"], "tab:blue"),
+        (1, "the curious phase's own runs", learning, "tab:orange"),
+    ):
+        for i, name in enumerate(names):
+            entry = table.get(name)
+            if entry is None:
+                continue
+            offset = side * 0.18 if name in learning else 0.0
+            values = np.asarray(entry["per_seed"])
+            jitter = np.linspace(-0.06, 0.06, len(values)) if len(values) > 1 else np.zeros(1)
+            ax.plot(x[i] + offset + jitter, values, "o", ms=3, color=color, alpha=0.6)
+            ax.errorbar(
+                x[i] + offset,
+                entry["mean"],
+                yerr=entry["sd"],
+                fmt="_",
+                ms=14,
+                capsize=4,
+                color=color,
+                label=label,
+            )
+            label = None
+    ax.axhline(PAPER_M, color="tab:red", ls="--", label=f"paper, M = {PAPER_M}")
+    ax.set_xticks(x, names)
+    seeds = summary["seeds"]
+    ax.set(
+        ylim=(0, 6.5),
+        ylabel="rooms entered of 6\n(a seed's mean of its runs; mean ± sd over seeds)",
+        title=f"{len(seeds)} seeds ({seeds[0]}–{seeds[-1]}), each dot one seed",
+    )
+    ax.tick_params(axis="x", rotation=20)
+    ax.legend(loc="lower right", fontsize=8)
+    _save(fig, out / "rooms_seeds.png")
+
+
+def run_seeds(
+    config: RoomsConfig,
+    out: str | pathlib.Path,
+    seeds: int,
+    *,
+    overwrite: bool = False,
+    config_text: str | None = None,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Run seeds `config.seed` … `config.seed + seeds − 1`, each into `out/seed_S/`.
+
+    Args:
+      config: the experiment; its `seed` is the first seed.
+      out: the directory of the seeds' run directories, their `metrics.json` and
+        `rooms_seeds.png`.
+      seeds: how many seeds, at least 1.
+      overwrite: replace what an earlier run left in `out` (otherwise that is an error and
+        nothing in `out` is touched).
+      config_text: the TOML text each seed's `config.toml` is written from, its `seed` set to
+        the seed's (default: written from `config`).
+      progress: progress lines on stderr.
+
+    Returns:
+      the summary written to `out/metrics.json`: per policy, each seed's mean rooms entered
+      (`rooms`: learning off; `rooms_while_learning`: the curious phase's own runs), their
+      mean, sd, min and max, and how many seeds reach the paper's M = 4.75.
+    """
+    if seeds < 1:
+        raise ValueError(f"seeds must be at least 1, got {seeds}")
+    config = with_world_speeds(config)
+    out = pathlib.Path(out)
+    earlier = [out / n for n in _RUN_FILES if (out / n).exists()]
+    earlier += sorted(p for p in out.glob("seed_*") if p.is_dir()) if out.is_dir() else []
+    if earlier and not overwrite:
+        raise ValueError(
+            f"{out} already holds a run; replace it with --overwrite or choose another --out"
+        )
+    text = config_text if config_text is not None else to_toml(config)
+    texts = {config.seed + i: seed_text(text, config.seed + i) for i in range(seeds)}
+    for path in earlier:
+        shutil.rmtree(path) if path.is_dir() else path.unlink()
+    out.mkdir(parents=True, exist_ok=True)
+    started = time.perf_counter()
+    setup = make_setup(config)
+    per_seed: dict[int, dict[str, Any]] = {}
+    seconds: list[float] = []
+    for i, (seed, seed_config_text) in enumerate(texts.items()):
+        t0 = time.perf_counter()
+        log(progress, f"seed {seed} ({i + 1} of {seeds}) into {out / f'seed_{seed}'}")
+        per_seed[seed] = run(
+            dataclasses.replace(config, seed=seed),
+            out / f"seed_{seed}",
+            config_text=seed_config_text,
+            progress=progress,
+            setup=setup,
+        )
+        seconds.append(time.perf_counter() - t0)
+        done = np.mean(seconds) * (seeds - i - 1)
+        log(progress, f"seed {seed} done in {seconds[-1]:.0f} s; about {done:.0f} s to go")
+    timings = {"total": time.perf_counter() - started, "per_seed": seconds}
+    summary = seeds_metrics(per_seed, timings)
+    (out / "metrics.json").write_text(json.dumps(summary, indent=2))
+    rooms_seeds_plot(out, summary)
+    return summary

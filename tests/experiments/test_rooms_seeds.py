@@ -1,0 +1,84 @@
+"""Several seeds of the rooms experiment: `curio rooms --seeds N` and `rooms.run_seeds`."""
+
+from __future__ import annotations
+
+import json
+import tomllib
+
+import numpy as np
+import pytest
+
+from curio import cli
+from curio.experiments import rooms
+from tests.experiments.test_rooms import TINY, _write
+
+# the tiny config without DAgger or a curious phase: the seeds' machinery, not the phases, is
+# tested here (test_rooms.py runs every phase end to end)
+FAST = TINY.replace(
+    'policies = ["random", "demonstrator", "imitation", "imitation_curiosity"]',
+    'policies = ["random", "imitation"]',
+).replace("dagger_rounds = 1", "dagger_rounds = 0")
+assert FAST.count("dagger_rounds = 0") == 1 and 'policies = ["random", "imitation"]' in FAST
+
+
+def test_seed_text_sets_the_top_level_seed_and_keeps_the_rest():
+    text = "# my run\nseed = 3   # the key\n\n[demo]\nworlds = 4\n"
+    assert rooms.seed_text(text, 12) == "# my run\nseed = 12   # the key\n\n[demo]\nworlds = 4\n"
+    assert rooms.seed_text("[demo]\nworlds = 4\n", 5) == "seed = 5\n[demo]\nworlds = 4\n"
+    # a `seed` inside a table is not the experiment's
+    inside = "[demo]\nseed = 9\n"
+    out = rooms.seed_text(inside, 2)
+    assert tomllib.loads(out) == {"seed": 2, "demo": {"seed": 9}}
+
+
+def test_seeds_run_in_turn_each_as_its_own_run_and_their_spread_is_written(tmp_path, capsys):
+    config_path = _write(tmp_path, FAST)
+    out = tmp_path / "seeds"
+    args = ["rooms", "--config", str(config_path), "--out", str(out), "--quiet", "--seeds", "2"]
+    assert cli.main(args) == 0
+    summary = json.loads((out / "metrics.json").read_text())
+    assert summary["seeds"] == [3, 4]
+    for seed in (3, 4):
+        saved = (out / f"seed_{seed}" / "config.toml").read_text()
+        assert saved == rooms.seed_text(FAST, seed)  # the user's text, the seed's key
+        assert rooms.load_config(out / f"seed_{seed}" / "config.toml").seed == seed
+    per_seed = {s: json.loads((out / f"seed_{s}" / "metrics.json").read_text()) for s in (3, 4)}
+    for policy in ("random", "imitation"):
+        entry = summary["rooms"][policy]
+        means = [per_seed[s]["rooms"][policy]["mean"] for s in (3, 4)]
+        assert entry["per_seed"] == means and entry["seeds"] == 2
+        assert entry["mean"] == pytest.approx(np.mean(means))
+        assert entry["sd"] == pytest.approx(np.std(means, ddof=1))
+        assert entry["seeds_reaching_paper_M"] == sum(m >= 4.75 for m in means)
+    assert summary["rooms_while_learning"] == {}  # no curious phase in this config
+    assert (out / "rooms_seeds.png").stat().st_size > 1000
+    printed = capsys.readouterr().out
+    assert "seeds 3–4" in printed and "imitation" in printed and "/2" in printed
+    # a seed of the set is the single run of that seed: the same keys, the same numbers
+    single = _write(tmp_path, rooms.seed_text(FAST, 4), "single.toml")
+    assert (
+        cli.main(["rooms", "--config", str(single), "--out", str(tmp_path / "one"), "--quiet"]) == 0
+    )
+    alone = json.loads((tmp_path / "one" / "metrics.json").read_text())
+    for policy in ("random", "imitation"):
+        assert alone["rooms"][policy]["per_run"] == per_seed[4]["rooms"][policy]["per_run"]
+    np.testing.assert_array_equal(
+        np.load(tmp_path / "one" / "curves.npz")["imitation_loss"],
+        np.load(out / "seed_4" / "curves.npz")["imitation_loss"],
+    )
+    # a used directory is refused and left as it was; --seeds below 1 is refused
+    before = (out / "metrics.json").read_bytes()
+    assert cli.main(args) == 2
+    assert "--overwrite" in capsys.readouterr().err
+    assert (out / "metrics.json").read_bytes() == before
+    assert cli.main([*args[:-1], "0", "--overwrite"]) == 2
+    assert "--seeds must be at least 1" in capsys.readouterr().err
+    assert (out / "metrics.json").read_bytes() == before
+
+
+def test_a_setup_for_another_config_is_refused(tmp_path):
+    setup = rooms.make_setup(rooms.with_world_speeds(rooms.load_config(_write(tmp_path, FAST))))
+    longer = rooms.load_config(_write(tmp_path, FAST.replace("runs = 2", "runs = 3"), "l.toml"))
+    with pytest.raises(ValueError, match="only the seed may differ"):
+        rooms.run(longer, tmp_path / "r", setup=setup, progress=False)
+    assert not (tmp_path / "r").exists()
