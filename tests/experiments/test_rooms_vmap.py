@@ -5,9 +5,9 @@ vmapped programs are other programs). The phases' drivers (`imitate`'s DAgger ro
 `curious`'s chunks) loop on the host between them, with progress lines, and are not vmapped.
 
 A file of its own, so that its compiles run beside `test_rooms.py`'s on another CI worker.
-The pre-training updates' vmapped compile (the autoencoder's and the imitation's gradients
-with a batch of weights, about 8 s on this 2-core machine) is the long form, under
-`make test-slow`.
+The networks' updates vmapped over seeds are the long forms, under `make test-slow`: with a
+batch of weights their gradients compile slowly on a CPU (the curious update about 19 s
+against 6 s for one seed, the pre-training updates about 8 s, on this 2-core machine).
 """
 
 from __future__ import annotations
@@ -46,7 +46,17 @@ def test_collecting_demonstrations_vmaps_over_seeds(setup, keys):
     assert not np.array_equal(demo.action[0], demo.action[1])  # the seeds' drives differ
 
 
-def test_the_curious_update_and_the_evaluation_vmap_over_seeds(setup, keys):
+def test_the_evaluation_vmaps_over_seeds(setup, keys):
+    q = setup.learner.init(jax.random.key(0)).q
+    rooms_in, poses = jax.vmap(lambda k: rooms.evaluate(k, q, setup=setup, kind="q"))(keys)
+    for i, k in enumerate(keys):
+        one_rooms, one_poses = rooms.evaluate(k, q, setup=setup, kind="q")
+        np.testing.assert_array_equal(rooms_in[i], one_rooms)
+        np.testing.assert_allclose(poses[i], one_poses, atol=1e-5)
+
+
+@long_form
+def test_the_curious_update_vmaps_over_seeds(setup, keys):
     state0 = setup.learner.init(jax.random.key(0))
     cc = setup.config.curiosity
     fresh = jax.vmap(setup.env_fixed.reset)(jax.random.split(jax.random.key(5), cc.worlds))
@@ -64,12 +74,6 @@ def test_the_curious_update_and_the_evaluation_vmap_over_seeds(setup, keys):
         np.testing.assert_allclose(info.q_loss[i], one_info.q_loss, rtol=1e-4, atol=1e-6)
         np.testing.assert_allclose(online[i], one_online, rtol=1e-4, atol=1e-6)
     assert not np.allclose(info.q_loss[0], info.q_loss[1])  # the seeds' updates differ
-    q = state0.q
-    rooms_in, poses = jax.vmap(lambda k: rooms.evaluate(k, q, setup=setup, kind="q"))(keys)
-    for i, k in enumerate(keys):
-        one_rooms, one_poses = rooms.evaluate(k, q, setup=setup, kind="q")
-        np.testing.assert_array_equal(rooms_in[i], one_rooms)
-        np.testing.assert_allclose(poses[i], one_poses, atol=1e-5)
 
 
 @long_form

@@ -126,7 +126,7 @@ def rooms_seeds_plot(out: pathlib.Path, summary: dict[str, Any]) -> None:
     ax.set_xticks(x, names)
     seeds = summary["seeds"]
     ax.set(
-        ylim=(0, 6.5),
+        ylim=(-0.2, 6.5),
         ylabel="rooms entered of 6\n(a seed's mean of its runs; mean ± sd over seeds)",
         title=f"{len(seeds)} seeds ({seeds[0]}–{seeds[-1]}), each dot one seed",
     )
