@@ -233,7 +233,8 @@ class BatteryParams:
       rotate: extra draw per m/s of turning wheel speed r = |v_r − v_l|/2, mA/(m/s).
       drive_payload: relative rise of the drive term per kg of payload, 1/kg.
       rotate_payload: relative rise of the rotate term per kg of payload, 1/kg.
-      stall: extra draw per m/s commanded while the wheels push against a wall, mA/(m/s).
+      stall: extra draw per m/s of forward speed pushed against a wall, mA/(m/s) (a wall stops
+        the travel, not the turn, so a turn at a wall does not stall the wheels).
       noise_sd: standard deviation of the current reading's noise, mA.
       voltage_noise_sd: standard deviation of the voltage reading's noise, mV (the worlds add it).
       initial_charge: the charge a world resets to, as a fraction of capacity_mah.
@@ -278,16 +279,18 @@ def battery_current(params: BatteryParams, *, v_left, v_right, payload, blocked,
 
         s       = |v_l + v_r| / 2                     forward speed, m/s
         r       = |v_r − v_l| / 2                     wheel speed of the turn, m/s
-        c       = (|v_l| + |v_r|) / 2                 commanded wheel speed, m/s
         draw    = idle
                 + drive  · s · (1 + drive_payload  · m)
                 + rotate · r · (1 + rotate_payload · m)
-                + stall  · β · c
+                + stall  · β · s
                 + noise_sd · ε
         current = −draw
 
     with m the payload, β the fraction of the step the wheels pushed against a wall, and ε a
-    standard normal draw. With the defaults, the seed's 5 lb (2.3 kg) load raises the rotate
+    standard normal draw. The stall term scales with the forward speed pushed into the wall: the
+    worlds stop a body's travel at a wall and let it turn (`CreateWorld._sweep`), so the wheels
+    of a turn on the spot at a wall, whose travel is only the wheel-speed noise's few mm/s, do
+    not stall. With the defaults, the seed's 5 lb (2.3 kg) load raises the rotate
     term by 80.5 %, so a pure rotation's total current by 60 % at 0.5 m/s a wheel (44 % at
     0.2 m/s: idle does not grow), and a straight drive's by at most 3.1 %.
 
@@ -320,12 +323,11 @@ def battery_current(params: BatteryParams, *, v_left, v_right, payload, blocked,
     noise = jnp.asarray(noise, dtype)
     forward = 0.5 * jnp.abs(v_left + v_right)
     turn = 0.5 * jnp.abs(v_right - v_left)
-    commanded = 0.5 * (jnp.abs(v_left) + jnp.abs(v_right))
     draw = (
         p.idle
         + p.drive * forward * (1 + p.drive_payload * payload)
         + p.rotate * turn * (1 + p.rotate_payload * payload)
-        + p.stall * blocked * commanded
+        + p.stall * blocked * forward
         + p.noise_sd * noise
     )
     return -draw

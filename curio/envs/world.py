@@ -407,7 +407,10 @@ class CreateWorld(Env):
         (2 µm at full speed) short of the contact, so it never rests exactly on a wall, and a
         stop that rounding would still leave inside a wall (closer than where it started) is
         refused: the body then stays where it was. The body's clearance therefore never falls
-        below the smaller of 0 and its clearance before the step.
+        below the smaller of 0 and its clearance before the step. A wall stops the travel, not
+        the turn: a blocked body still turns the whole step's angle, in place where it stopped
+        (the round body turning about its centre sweeps no new ground), as a Create at a wall
+        turns away with its bumper sliding on it.
 
         Returns:
           (moved: the fraction of the step travelled, [];
@@ -432,6 +435,10 @@ class CreateWorld(Env):
         moved = jnp.where(ok, s_stop, 0.0)
         end = jnp.where(ok, end, pose)
         touch = jnp.where(hit, self._at(pose, v_left, v_right, s_hit, p), end)
+        # a wall stops the body's travel, not its turn: the rest of the step's turn is made in
+        # place where it stopped (the round body turning about its centre sweeps no new ground)
+        whole_turn = create.integrate(pose, v_left, v_right, wheel_base=p.wheel_base, dt=self.dt)
+        end = jnp.where(hit, end.at[2].set(whole_turn[2]), end)
         stopped_by = hit & (t_wall <= t_hit + _SAME_CONTACT)
         return moved, end, touch, stopped_by
 
@@ -492,9 +499,12 @@ class CreateWorld(Env):
         charge = create.battery_charge(p.battery, charge=ps.charge, current=current, dt=self.dt)
         voltage = create.battery_voltage(p.battery, charge=charge, current=current)
         voltage = voltage + p.battery.voltage_noise_sd * noise[1]
-        distance, angle = create.wheel_distance_angle(
+        # the distance the body travelled, the angle it turned (the whole step's: a wall stops
+        # the travel only)
+        distance, _ = create.wheel_distance_angle(
             v_left, v_right, wheel_base=p.wheel_base, dt=moved * self.dt
         )
+        _, angle = create.wheel_distance_angle(v_left, v_right, wheel_base=p.wheel_base, dt=self.dt)
         wall_range = cam.range_sensor(ps.pose[:2], ps.pose[2], _WALL_SENSOR_ANGLE, self._walls)
         image = self._render(ps.pose)
         if p.noise is not None:

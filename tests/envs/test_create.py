@@ -306,7 +306,8 @@ def test_current_grows_with_speed(payload):
 @settings(max_examples=30, deadline=None)
 def test_stall_adds_current(v_left, v_right, blocked):
     extra = amps(v_left, v_right, blocked=blocked) - amps(v_left, v_right)
-    expected = 1000 * blocked * 0.5 * (abs(v_left) + abs(v_right))
+    # the forward speed pushed into the wall: a turn at a wall does not stall the wheels
+    expected = 1000 * blocked * 0.5 * abs(v_left + v_right)
     assert extra == pytest.approx(expected, abs=1e-3)
     assert extra >= 0
 

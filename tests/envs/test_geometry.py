@@ -114,20 +114,18 @@ def test_closed_form_agrees_with_the_bisection_and_no_disc_ends_inside_a_wall(se
     for s in np.linspace(0, 1, 64):
         xy = _arc64(pose, command[:, 0], command[:, 1], env.body.wheel_base, s * moved * env.dt)
         assert _distance64(xy, segments).min() >= env.body.radius - 1e-5
-    # and the stop is where the float32 arc puts it
+
+    # and the stop is where the float32 arc puts it, turned the whole step's angle: a wall
+    # stops the travel, not the turn
+    def arc(dt):
+        args = (pose, command[:, 0], command[:, 1])
+        f32 = [np.asarray(a, np.float32) for a in args]
+        return np.asarray(create.integrate(*f32, wheel_base=env.body.wheel_base, dt=dt))
+
     np.testing.assert_allclose(
-        end,
-        np.asarray(
-            create.integrate(
-                pose.astype(np.float32),
-                command[:, 0].astype(np.float32),
-                command[:, 1].astype(np.float32),
-                wheel_base=env.body.wheel_base,
-                dt=(moved * env.dt).astype(np.float32),
-            )
-        ),
-        atol=1e-5,
+        end[:, :2], arc((moved * env.dt).astype(np.float32))[:, :2], atol=1e-5
     )
+    np.testing.assert_allclose(end[:, 2], arc(np.float32(env.dt))[:, 2], atol=1e-5)
 
 
 def test_a_known_head_on_stop():

@@ -158,6 +158,31 @@ def test_pushing_against_a_wall_stays_put_and_bumps():
     assert np.all(np.asarray(states.obs["distance"][-10:]) < 1e-4)
 
 
+def test_a_wall_stops_the_travel_not_the_turn():
+    """A body against a wall turns on the spot as in free space, under the wheels' noise too:
+    it turns every step and its wheels do not draw the stall current (a wall used to halt the
+    whole step, the turn with it, whenever the noise nudged the body towards the wall, and
+    charged the stall current on the turning wheels' speed)."""
+    noisy = envs.Pen(camera=SMALL, noise=envs.SensorNoise())
+    width = noisy.layout.size[0]
+    at_wall = facing_wall_state(noisy, x=width - noisy.body.radius - 1e-5, y=0.9, theta=0.0)
+    free = facing_wall_state(noisy, x=1.2, y=0.9, theta=0.0)
+    spin = jnp.tile(jnp.array([-0.2, 0.2]), (60, 1))
+    turns = {}
+    for name, s in (("wall", at_wall), ("free", free)):
+        states = _drive(noisy, s, spin)
+        turns[name] = (np.asarray(states.obs["angle"]), np.asarray(states.obs["current"]))
+    angle, current = turns["wall"]
+    expected = 0.4 / noisy.body.wheel_base * noisy.dt  # rad a step, less the noise's few mm/s
+    assert np.all(np.abs(angle - expected) < 0.1 * expected)
+    # the same draw as the free turn's: no stall spikes (the stall adds 1,000 mA per m/s pushed)
+    free_current = turns["free"][1]
+    assert current.min() > free_current.min() - 40 and abs(np.median(current - free_current)) < 10
+    # and pushing into the wall still stalls: forward speed pushed, 1,000 mA per m/s
+    push = _drive(noisy, at_wall, jnp.tile(jnp.array([0.3, 0.3]), (10, 1)))
+    assert np.median(np.asarray(push.obs["current"])) < np.median(free_current) - 200
+
+
 def test_the_bump_is_on_the_side_of_contact():
     width = PEN.layout.size[0]
     right = facing_wall_state(
