@@ -30,6 +30,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     parser.add_argument("--overwrite", action="store_true", help="replace a run already in --out")
     parser.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     parser.add_argument(
+        "--resume",
+        action="store_true",
+        help="with --seeds: keep the seeds an earlier run into --out finished, run the rest",
+    )
+    parser.add_argument(
         "--seeds",
         type=int,
         default=1,
@@ -66,6 +71,9 @@ def _run(args: argparse.Namespace) -> int:
         return 0
     if args.seeds < 1:
         print(f"curio rooms: --seeds must be at least 1, got {args.seeds}", file=sys.stderr)
+        return 2
+    if args.resume and args.seeds == 1:
+        print("curio rooms: --resume is for --seeds N (N > 1)", file=sys.stderr)
         return 2
     ev = config.evaluation
     print(
@@ -113,6 +121,7 @@ def _run_seeds(args: argparse.Namespace, config) -> int:
             args.out,
             args.seeds,
             overwrite=args.overwrite,
+            resume=args.resume,
             config_text=pathlib.Path(args.config).read_text(),
             progress=not args.quiet,
         )

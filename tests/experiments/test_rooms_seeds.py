@@ -74,6 +74,17 @@ def test_seeds_run_in_turn_each_as_its_own_run_and_their_spread_is_written(tmp_p
     assert cli.main([*args[:-1], "0", "--overwrite"]) == 2
     assert "--seeds must be at least 1" in capsys.readouterr().err
     assert (out / "metrics.json").read_bytes() == before
+    # a run that died in its second seed resumes there: the first seed's run is kept as it was
+    (out / "seed_4" / "metrics.json").unlink()
+    kept = (out / "seed_3" / "metrics.json").stat().st_mtime_ns
+    assert cli.main([*args, "--resume"]) == 0
+    assert (out / "seed_3" / "metrics.json").stat().st_mtime_ns == kept
+    resumed = json.loads((out / "metrics.json").read_text())
+    assert (
+        resumed["rooms"] == summary["rooms"] and len(resumed["timings_s"]["per_seed_run_here"]) == 1
+    )
+    assert cli.main([*args, "--resume", "--overwrite"]) == 2
+    assert "exclude each other" in capsys.readouterr().err
 
 
 def test_a_setup_for_another_config_is_refused(tmp_path):

@@ -141,6 +141,7 @@ def run_seeds(
     seeds: int,
     *,
     overwrite: bool = False,
+    resume: bool = False,
     config_text: str | None = None,
     progress: bool = True,
 ) -> dict[str, Any]:
@@ -153,6 +154,9 @@ def run_seeds(
       seeds: how many seeds, at least 1.
       overwrite: replace what an earlier run left in `out` (otherwise that is an error and
         nothing in `out` is touched).
+      resume: keep the seeds an earlier run of the same config finished (their `metrics.json`
+        written, their `config.toml` this seed's text) and run the others (a seed directory
+        without its `metrics.json` is run again from the start).
       config_text: the TOML text each seed's `config.toml` is written from, its `seed` set to
         the seed's (default: written from `config`).
       progress: progress lines on stderr.
@@ -164,16 +168,42 @@ def run_seeds(
     """
     if seeds < 1:
         raise ValueError(f"seeds must be at least 1, got {seeds}")
+    if overwrite and resume:
+        raise ValueError("overwrite and resume exclude each other: choose one")
     config = with_world_speeds(config)
     out = pathlib.Path(out)
-    earlier = [out / n for n in _RUN_FILES if (out / n).exists()]
-    earlier += sorted(p for p in out.glob("seed_*") if p.is_dir()) if out.is_dir() else []
-    if earlier and not overwrite:
-        raise ValueError(
-            f"{out} already holds a run; replace it with --overwrite or choose another --out"
-        )
     text = config_text if config_text is not None else to_toml(config)
     texts = {config.seed + i: seed_text(text, config.seed + i) for i in range(seeds)}
+
+    def finished(seed: int) -> bool:
+        run_dir = out / f"seed_{seed}"
+        saved = run_dir / "config.toml"
+        return (
+            (run_dir / "metrics.json").exists()
+            and saved.exists()
+            and (saved.read_text() == texts[seed])
+        )
+
+    kept = {seed for seed in texts if resume and finished(seed)}
+    earlier = [out / n for n in _RUN_FILES if (out / n).exists()]
+    earlier += sorted(p for p in out.glob("seed_*") if p.is_dir()) if out.is_dir() else []
+    if resume:
+        others = [
+            p
+            for p in earlier
+            if p.name.startswith("seed_") and p.name[5:] not in {str(s) for s in texts}
+        ]
+        if others:
+            raise ValueError(
+                f"{out} holds seeds this run does not ({', '.join(p.name for p in others)}); "
+                "resume with the same config and --seeds, or choose another --out"
+            )
+        earlier = [p for p in earlier if p.name not in {f"seed_{s}" for s in kept}]
+    elif earlier and not overwrite:
+        raise ValueError(
+            f"{out} already holds a run; replace it with --overwrite, finish it with --resume, "
+            "or choose another --out"
+        )
     for path in earlier:
         shutil.rmtree(path) if path.is_dir() else path.unlink()
     out.mkdir(parents=True, exist_ok=True)
@@ -182,6 +212,10 @@ def run_seeds(
     per_seed: dict[int, dict[str, Any]] = {}
     seconds: list[float] = []
     for i, (seed, seed_config_text) in enumerate(texts.items()):
+        if seed in kept:
+            per_seed[seed] = json.loads((out / f"seed_{seed}" / "metrics.json").read_text())
+            log(progress, f"seed {seed} ({i + 1} of {seeds}): finished before, kept")
+            continue
         t0 = time.perf_counter()
         log(progress, f"seed {seed} ({i + 1} of {seeds}) into {out / f'seed_{seed}'}")
         per_seed[seed] = run(
@@ -192,9 +226,12 @@ def run_seeds(
             setup=setup,
         )
         seconds.append(time.perf_counter() - t0)
-        done = np.mean(seconds) * (seeds - i - 1)
-        log(progress, f"seed {seed} done in {seconds[-1]:.0f} s; about {done:.0f} s to go")
-    timings = {"total": time.perf_counter() - started, "per_seed": seconds}
+        left = sum(1 for s in list(texts)[i + 1 :] if s not in kept)
+        log(
+            progress,
+            f"seed {seed} done in {seconds[-1]:.0f} s; about {np.mean(seconds) * left:.0f} s to go",
+        )
+    timings = {"total": time.perf_counter() - started, "per_seed_run_here": seconds}
     summary = seeds_metrics(per_seed, timings)
     (out / "metrics.json").write_text(json.dumps(summary, indent=2))
     rooms_seeds_plot(out, summary)
