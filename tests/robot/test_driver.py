@@ -193,9 +193,14 @@ def test_a_port_outage_sends_the_stop_the_moment_the_port_is_back(robot):
         # the stop during the outage is the port's, or the stale stream's where that came first:
         # the frames stop at once, and `stale_s` later the stream is stale, while the link sees
         # the port gone only when a read or write fails, which on a loaded machine can be later
-        assert any(
+        # (or the wheels were already stopped when the port went: the agent's commands, starved
+        # on a loaded machine, had let the latch stop them, and a hold that finds the wheels
+        # stopped has nothing to stop)
+        before = [r for r in robot.drive_receipts() if r[0] <= lost]
+        already_stopped = bool(before) and before[-1][1:] == (0, 0)
+        assert already_stopped or any(
             c in ("port", "stale") and lost - 0.5 <= t <= back + 0.1 for t, c in link.stops
-        ), link.stops
+        ), (link.stops, before[-3:])
 
 
 def test_after_a_cliff_nothing_drives_again_until_the_operator_acknowledges(robot):

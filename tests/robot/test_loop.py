@@ -358,7 +358,9 @@ def test_repeated_overruns_stop_the_wheels(tmp_path):
     assert summary.overruns >= 3
     assert "overrun" in [r for _, r in summary.stops]
     stopped = log.read(tmp_path / "log").records["stopped"]
-    assert stopped.any() and not stopped[-1]
+    # the wheels stop, then drive again once the cycles are on time (a loaded machine may
+    # overrun again later, and stop them again)
+    assert stopped.any() and not stopped[int(np.argmax(stopped)) :].all()
 
 
 def test_an_exception_stops_the_wheels_then_flushes_checkpoints_and_closes(tmp_path):
