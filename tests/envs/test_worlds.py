@@ -179,7 +179,7 @@ def test_a_wall_stops_the_travel_not_the_turn():
     free_current = turns["free"][1]
     assert current.min() > free_current.min() - 40 and abs(np.median(current - free_current)) < 10
     # and pushing into the wall still stalls: forward speed pushed, 1,000 mA per m/s
-    push = _drive(noisy, at_wall, jnp.tile(jnp.array([0.3, 0.3]), (10, 1)))
+    push = _drive(noisy, at_wall, jnp.tile(jnp.array([0.3, 0.3]), (60, 1)))  # one compile
     assert np.median(np.asarray(push.obs["current"])) < np.median(free_current) - 200
 
 

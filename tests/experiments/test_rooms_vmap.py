@@ -5,9 +5,11 @@ vmapped programs are other programs). The phases' drivers (`imitate`'s DAgger ro
 `curious`'s chunks) loop on the host between them, with progress lines, and are not vmapped.
 
 A file of its own, so that its compiles run beside `test_rooms.py`'s on another CI worker.
-The networks' updates vmapped over seeds are the long forms, under `make test-slow`: with a
-batch of weights their gradients compile slowly on a CPU (the curious update about 19 s
-against 6 s for one seed, the pre-training updates about 8 s, on this 2-core machine).
+`make test` runs the evaluation's check; the demonstrations' and the networks' updates' are
+the long forms, under `make test-slow` (CI's 6 minutes): with a batch of weights the updates'
+gradients compile slowly on a CPU (the curious update about 19 s against 6 s for one seed, the
+pre-training updates about 8 s, on this 2-core machine), and the demonstrations' vmapped and
+single programs together take about 12 s of CI's time.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ def keys():
     return jax.random.split(jax.random.key(11), 3)
 
 
+@long_form
 def test_collecting_demonstrations_vmaps_over_seeds(setup, keys):
     decisions = 20
     demo, entered = jax.vmap(lambda k: rooms.collect_demonstrations(k, setup, decisions))(keys)
