@@ -81,19 +81,21 @@ def _run(args: argparse.Namespace) -> int:
         f"{ev.seconds:.0f} s each"
         + (f"; seeds {config.seed}–{config.seed + args.seeds - 1}" if args.seeds > 1 else "")
     )
-    if args.seeds > 1:
-        return _run_seeds(args, config)
+    common = dict(
+        overwrite=args.overwrite,
+        config_text=pathlib.Path(args.config).read_text(),
+        progress=not args.quiet,
+    )
     try:
-        metrics = rooms.run(
-            config,
-            args.out,
-            overwrite=args.overwrite,
-            config_text=pathlib.Path(args.config).read_text(),
-            progress=not args.quiet,
-        )
+        if args.seeds > 1:
+            summary = rooms.run_seeds(config, args.out, args.seeds, resume=args.resume, **common)
+        else:
+            metrics = rooms.run(config, args.out, **common)
     except ValueError as err:
         print(f"curio rooms: {err}", file=sys.stderr)
         return 2
+    if args.seeds > 1:
+        return _print_seeds(args, summary)
     seconds = metrics["rooms_while_learning_seconds"]
     print(
         f"  {'policy':<20} {'rooms of 6':>12} {'p vs random':>12}   while learning "
@@ -112,22 +114,7 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _run_seeds(args: argparse.Namespace, config) -> int:
-    from curio.experiments import rooms
-
-    try:
-        summary = rooms.run_seeds(
-            config,
-            args.out,
-            args.seeds,
-            overwrite=args.overwrite,
-            resume=args.resume,
-            config_text=pathlib.Path(args.config).read_text(),
-            progress=not args.quiet,
-        )
-    except ValueError as err:
-        print(f"curio rooms: {err}", file=sys.stderr)
-        return 2
+def _print_seeds(args: argparse.Namespace, summary: dict) -> int:
     n = len(summary["seeds"])
     print(
         f"  {'policy':<20} {'rooms of 6, mean ± sd over seeds [min, max]':>44}   "

@@ -36,6 +36,9 @@ from curio.experiments.rooms.worlds import Setup, make_setup
 from curio.models import replay
 from curio.models.learner import LearnerState
 
+# what a run directory holds that marks it as used (`--overwrite` replaces them)
+RUN_FILES = ("checkpoints", "metrics.json", "curves.npz")
+
 
 def imitation_stages(config: RoomsConfig) -> dict[str, dict[str, Any]]:
     """Imitation alone, evaluated after the plain updates and after each DAgger round.
@@ -118,7 +121,7 @@ def run(
     if setup is not None and setup.config != dataclasses.replace(config, seed=setup.config.seed):
         raise ValueError("setup was built for another config (only the seed may differ)")
     out = pathlib.Path(out)
-    earlier = [out / n for n in ("checkpoints", "metrics.json", "curves.npz") if (out / n).exists()]
+    earlier = [out / n for n in RUN_FILES if (out / n).exists()]
     if earlier and not overwrite:
         raise ValueError(
             f"{out} already holds a run; replace it with --overwrite or choose another --out"

@@ -30,12 +30,12 @@ import numpy as np
 
 from curio.experiments.rooms.config import RoomsConfig, to_toml, with_world_speeds
 from curio.experiments.rooms.plots import _save
-from curio.experiments.rooms.run import run
+from curio.experiments.rooms.run import RUN_FILES, run
 from curio.experiments.rooms.view import log
 from curio.experiments.rooms.worlds import make_setup
 
 PAPER_M = 4.75  # seed B's mean rooms entered of 6 (section III)
-_RUN_FILES = ("checkpoints", "metrics.json", "curves.npz", "rooms_seeds.png")
+_SEEDS_FILES = (*RUN_FILES, "rooms_seeds.png")  # a single run's, and the seeds' summary figure
 
 
 def seed_text(text: str, seed: int) -> str:
@@ -185,20 +185,17 @@ def run_seeds(
         )
 
     kept = {seed for seed in texts if resume and finished(seed)}
-    earlier = [out / n for n in _RUN_FILES if (out / n).exists()]
+    earlier = [out / n for n in _SEEDS_FILES if (out / n).exists()]
     earlier += sorted(p for p in out.glob("seed_*") if p.is_dir()) if out.is_dir() else []
     if resume:
-        others = [
-            p
-            for p in earlier
-            if p.name.startswith("seed_") and p.name[5:] not in {str(s) for s in texts}
-        ]
+        wanted = {f"seed_{seed}" for seed in texts}
+        others = [p for p in earlier if p.name.startswith("seed_") and p.name not in wanted]
         if others:
             raise ValueError(
                 f"{out} holds seeds this run does not ({', '.join(p.name for p in others)}); "
                 "resume with the same config and --seeds, or choose another --out"
             )
-        earlier = [p for p in earlier if p.name not in {f"seed_{s}" for s in kept}]
+        earlier = [p for p in earlier if p.name not in {f"seed_{seed}" for seed in kept}]
     elif earlier and not overwrite:
         raise ValueError(
             f"{out} already holds a run; replace it with --overwrite, finish it with --resume, "
