@@ -192,11 +192,12 @@ def test_the_curious_update_hands_the_demonstrations_over_only_with_a_weight(tmp
 # --- config ---------------------------------------------------------------------------------------
 
 
-def test_the_demonstration_loss_is_off_by_default_and_in_the_shipped_config():
+def test_the_demonstration_loss_is_off_by_default_and_on_in_the_shipped_config():
     config = rooms.load_config(SHIPPED)
-    assert config.curiosity.imitation_weight == 0.0  # the paper's: nothing kept of imitation
+    # curio's departure: λ = 0.1 keeps the imitation through the curious phase (docs/rooms.md)
+    assert config.curiosity.imitation_weight == pytest.approx(0.1)
     assert config.curiosity.imitation_margin == pytest.approx(0.8)  # DQfD's
-    assert rooms.CuriosityConfig().imitation_weight == 0.0
+    assert rooms.CuriosityConfig().imitation_weight == 0.0  # the paper's, one key away
 
 
 @pytest.mark.parametrize(
