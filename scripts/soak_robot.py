@@ -19,6 +19,13 @@ the driver's and the fake's scheduling (real-time, nice or normal) and the drive
 gap between two looks at its deadlines; memory growth from a least-squares line through the
 samples after warm-up, over the whole run and over its second half (whether it levels off).
 
+`--probe` runs the agent under `scripts/memory_probe.py`, which watches its memory from inside
+(resident memory split into anonymous and file-backed pages, the Python objects `tracemalloc`
+traces, glibc malloc's bytes in use and kept free), and adds each part's growth to the table and
+the source lines whose Python allocations grew most to the printout: where the agent's growth
+comes from. `tracemalloc` slows the agent's Python, so a probed run's step times are not the
+plain run's.
+
 `--hogs N` starts N busy Python processes beside it (`while 1: pass`), for a loaded machine that
 can be reproduced; the load average before and after is printed either way.
 
@@ -26,7 +33,8 @@ Not in it: agent_kill (it ends the run; `tests/robot/test_driver.py` kills the a
 and wheel_drop (they hold the wheels until an operator acknowledges).
 
 Usage:
-  python scripts/soak_robot.py --minutes 60 [--model create2] [--hogs 2] [--markdown BENCHMARKS.md]
+  python scripts/soak_robot.py --minutes 60 [--model create2] [--hogs 2] [--probe]
+                                [--markdown BENCHMARKS.md]
 """
 
 from __future__ import annotations
@@ -208,6 +216,9 @@ def main(argv=None) -> int:
     parser.add_argument(
         "--hogs", type=int, default=0, help="busy Python processes to run beside it (a load)"
     )
+    parser.add_argument(
+        "--probe", action="store_true", help="watch the agent's memory from inside (memory_probe)"
+    )
     parser.add_argument("--out", help="keep the run here (default: a temporary directory)")
     parser.add_argument("--markdown", metavar="FILE", help="append the table to FILE")
     args = parser.parse_args(argv)
@@ -222,8 +233,17 @@ def main(argv=None) -> int:
         tmp = tempfile.TemporaryDirectory()
         out = pathlib.Path(tmp.name) / "soak"
     duration = args.minutes * 60
+    probe_path = out.parent / f"{out.name}.memory.jsonl"
+    prefix = [sys.executable]
+    if args.probe:
+        probe_path.parent.mkdir(parents=True, exist_ok=True)
+        probe_path.unlink(missing_ok=True)
+        prefix += [
+            str(ROOT / "scripts" / "memory_probe.py"), "--out", str(probe_path),
+            "--every", str(args.sample), "--baseline-after", "120", "--",
+        ]  # fmt: skip
     command = [
-        sys.executable, "-m", "curio.cli", "robot", "--port", "fake", "--camera", "fake",
+        *prefix, "-m", "curio.cli", "robot", "--port", "fake", "--camera", "fake",
         "--faults", "all", "--model", args.model, "--duration", str(duration), "--out",
         str(out), "--quiet", "--overwrite",
     ]  # fmt: skip
@@ -346,6 +366,7 @@ def _soak(args, command, out, log_path, started, load_before, invocation, steal)
         f"| memory, agent | {_mem(agent_mem)}, growth {_f(agent_growth)} MB/h after warm-up, "
         f"{_f(agent_late)} MB/h over its second half |",
         f"| memory, driver | {_mem(driver_mem)}, growth {_f(driver_growth)} MB/h |",
+        *probe_rows(out.parent / f"{out.name}.memory.jsonl", started, warm),
         f"| scheduling | driver {trail['priority']['driver']}, fake "
         f"{trail['priority']['fake']}; the driver's longest gap between looks "
         f"{_f(trail['driver_max_gap_ms'])} ms |",
@@ -366,6 +387,58 @@ def _soak(args, command, out, log_path, started, load_before, invocation, steal)
         with open(args.markdown, "a") as f:
             f.write(heading(title, invocation) + "\n" + text)
     return 0
+
+
+PARTS = {  # memory_probe.py's fields, as the table names them
+    "rss_mb": "resident",
+    "anon_mb": "anonymous pages",
+    "file_mb": "file-backed pages",
+    "python_mb": "Python objects (tracemalloc)",
+    "malloc_used_mb": "malloc in use",
+    "malloc_free_mb": "malloc kept free",
+    "malloc_mmap_mb": "malloc's whole mappings",
+}
+
+
+def probe_rows(path: pathlib.Path, started: float, warm: float) -> list[str]:
+    """The table's rows for a probed run (`--probe`): each part of the agent's memory, first and
+    last sample and its growth after warm-up and over the second half; the lines whose Python
+    allocations grew most are printed. No rows for a run without the probe."""
+    if not path.exists():
+        return []
+    with open(path) as f:
+        samples = [json.loads(line) for line in f if line.strip()]
+    if not samples:
+        return []
+    parts = []
+    for key, name in PARTS.items():
+        series = [(s["t"] - started, s[key]) for s in samples if key in s]
+        if series:
+            parts.append(
+                f"{name} {series[0][1]:.0f} → {series[-1][1]:.0f} MB, "
+                f"{_f(growth(series, warm))} / {_f(second_half(series, warm))} MB/h"
+            )
+    objects = [s["gc_objects"] for s in samples if "gc_objects" in s]
+    if objects:
+        parts.append(f"objects the collector tracks {objects[0]} first, {max(objects)} at most")
+    top_path = path.parent / f"{path.stem}.top.json"  # as memory_probe.py names it
+    if top_path.exists():
+        top = json.loads(top_path.read_text())
+        if top.get("top"):
+            print(
+                f"\nthe agent's Python allocations that grew most over the "
+                f"{top['seconds_since_baseline']:.0f} s after its baseline "
+                f"({top['python_growth_mb']:+.1f} MB in all):"
+            )
+            for row in top["top"][:15]:
+                print(
+                    f"  {row['growth_mb']:+8.2f} MB ({row['blocks_growth']:+d} blocks, now "
+                    f"{row['size_mb']:.2f} MB) {row['where']}"
+                )
+    return [
+        "| memory, agent, by part (first → last sample; growth after warm-up / over its second "
+        "half) | " + "; ".join(parts) + " |"
+    ]
 
 
 def _f(value) -> str:
