@@ -121,6 +121,12 @@ CELLS = {
     # the shipped cell with no load at all: what each claim's measure gives by chance
     "noise+signed+others+from1+turn+noload": {**_SHIPPED, "payload_kg": 0.0},
     "literal+from1+turn": {**_SHIPPED, "on_policy": False, "others": False},
+    # the shipped cell with one reading changed at a time (item 4's table on the worlds' wall
+    # contact of 2026-12-25: the rows above it were measured before it)
+    "shipped+all-steps": {**_SHIPPED, "on_policy": False},
+    "shipped+absZ": {**_SHIPPED, "unsigned": True, "draw": False},
+    "shipped+pick-all": {**_SHIPPED, "others": False},
+    "shipped+quiet": {**_SHIPPED, "noise": False},
 }
 
 
