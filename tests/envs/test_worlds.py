@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
-import brax.envs
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from brax.envs.wrappers import training
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -16,6 +14,16 @@ from curio.envs import camera as cam
 from curio.envs.geometry import nearest_wall
 
 SMALL = cam.Camera(height=24, width=32, channels=3)  # small frames keep the tests fast
+
+
+def _training():
+    """brax's training wrappers, imported by the tests that use them: an import of brax costs
+    each of the suite's processes seconds, and only the one that runs this module needs it."""
+    from brax.envs.wrappers import training
+
+    return training
+
+
 PEN = envs.Pen(camera=SMALL)
 ROOMS = envs.Rooms(camera=cam.Camera(height=16, width=16, channels=1))
 KEY = jax.random.PRNGKey(0)
@@ -47,6 +55,8 @@ PEN2 = envs.Pen(camera=SMALL, body=envs.CREATE2)
 
 
 def test_brax_registry_and_sizes():
+    import brax.envs
+
     env = brax.envs.get_environment("curio_pen", camera=SMALL)
     assert isinstance(env, envs.Pen) and env.action_size == 2 and env.backend == "curio"
     sizes = env.observation_size
@@ -75,6 +85,7 @@ def test_pipeline_state_fields():
 
 
 def test_brax_training_wrappers():
+    training = _training()
     env = training.AutoResetWrapper(
         training.VmapWrapper(training.EpisodeWrapper(PEN, episode_length=5, action_repeat=1))
     )
@@ -375,6 +386,7 @@ def test_no_wall_penetration_in_the_rooms_and_with_a_create2(seed):
 
 def test_payload_on_a_wrapped_batch_survives_auto_reset():
     # the wrappers, episode length and batch of test_brax_training_wrappers: the same programs
+    training = _training()
     env = training.AutoResetWrapper(
         training.VmapWrapper(training.EpisodeWrapper(PEN, episode_length=5, action_repeat=1))
     )

@@ -3,6 +3,7 @@ networks, rollout and loss training on the wrapped rooms for a few updates."""
 
 from __future__ import annotations
 
+import doctest
 import functools
 
 import jax
@@ -12,16 +13,26 @@ import optax
 import pytest
 
 from curio import envs  # first: it imports brax without MJX's Warp lines
-from curio.envs.wrappers import STATE_FIELDS, ForBraxTraining
 
 
 @pytest.fixture(scope="module")
-def rooms():
-    env = ForBraxTraining(envs.Rooms(fixed_start=True), reward="rooms")
+def wrappers():
+    """`curio.envs.wrappers`, imported here rather than at the module's top: it imports brax
+    (seconds), which only the suite's process that runs this module needs; pytest's doctest
+    collection skips the module for the same reason (pyproject.toml), and its examples run in
+    `test_the_modules_examples_run`."""
+    from curio.envs import wrappers
+
+    return wrappers
+
+
+@pytest.fixture(scope="module")
+def rooms(wrappers):
+    env = wrappers.ForBraxTraining(envs.Rooms(fixed_start=True), reward="rooms")
     return env, jax.jit(env.reset), jax.jit(env.step)
 
 
-def test_the_observation_is_a_state_vector_in_si_units_and_pixels_in_0_1(rooms):
+def test_the_observation_is_a_state_vector_in_si_units_and_pixels_in_0_1(rooms, wrappers):
     env, _, _ = rooms
     assert env.observation_size == {"state": (10,), "pixels/view": (64, 64, 1)}
     world, action = env.env, jnp.array([0.5, 1.0])
@@ -43,7 +54,7 @@ def test_the_observation_is_a_state_vector_in_si_units_and_pixels_in_0_1(rooms):
         ]
     )
     np.testing.assert_allclose(state.obs["state"], expected, rtol=1e-5, atol=1e-6)
-    assert [n for _, n, _ in STATE_FIELDS] == [2, 1, 1, 1, 1, 1, 1, 2]
+    assert [n for _, n, _ in wrappers.STATE_FIELDS] == [2, 1, 1, 1, 1, 1, 1, 2]
     np.testing.assert_allclose(state.obs["pixels/view"], np.asarray(o["image"]) / 255.0, atol=1e-6)
     # the action [0.5, 1] is half and full speed
     np.testing.assert_allclose(state.obs["state"][-2:], [0.5 * 0.5, 0.5], atol=1e-6)
@@ -72,17 +83,24 @@ def test_the_rooms_reward_pays_each_room_once_and_ends_the_episode_after_the_las
     assert float(state.metrics["rooms_entered"]) == 6.0
 
 
-def test_the_forward_reward_is_the_odometer_and_bad_settings_are_refused():
-    env = ForBraxTraining(envs.Pen(), reward="forward")
+def test_the_forward_reward_is_the_odometer_and_bad_settings_are_refused(wrappers):
+    env = wrappers.ForBraxTraining(envs.Pen(), reward="forward")
     state = jax.jit(env.step)(jax.jit(env.reset)(jax.random.PRNGKey(1)), jnp.array([1.0, 1.0]))
     assert float(state.reward) == pytest.approx(float(state.obs["state"][3]))
     assert float(state.done) == 0.0
     with pytest.raises(ValueError, match="needs a world with rooms"):
-        ForBraxTraining(envs.Pen(), reward="rooms")
+        wrappers.ForBraxTraining(envs.Pen(), reward="rooms")
     with pytest.raises(ValueError, match=r"reward must be one of \['forward', 'rooms'\]"):
-        ForBraxTraining(envs.Pen(), reward="bumps")
+        wrappers.ForBraxTraining(envs.Pen(), reward="bumps")
     with pytest.raises(TypeError, match="CreateWorld"):
-        ForBraxTraining(object())
+        wrappers.ForBraxTraining(object())
+
+
+def test_the_modules_examples_run(wrappers):
+    # the doctests pytest's collection skips (pyproject.toml), with its option flags
+    flags = doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE
+    result = doctest.testmod(wrappers, optionflags=flags, verbose=False)
+    assert result.attempted > 0 and result.failed == 0, result
 
 
 def test_brax_ppo_vision_networks_train_on_the_wrapped_rooms(rooms):
