@@ -55,6 +55,16 @@ def _stub_run(calls):
             "random_rate": 0.0,
         }
         (out / "metrics.json").write_text(json.dumps(metrics))
+        rng = np.random.default_rng(config.seed)  # the curves a run saves, Figs. 4–7's
+        np.savez(
+            out / "curves.npz",
+            imitation_loss=rng.random(300),
+            ae_train=rng.random(200),
+            ae_test=rng.random(4),
+            ae_test_at=np.arange(4) * 50,
+            imitation_curiosity_q_loss=rng.random(250),
+            imitation_curiosity_fm_loss=rng.random(250),
+        )
         return metrics
 
     return run
@@ -79,6 +89,7 @@ def test_the_seeds_machinery_dirs_texts_spread_resume_and_refusals(tmp_path, mon
     assert summary["rooms"]["imitation"]["seeds_reaching_paper_M"] == 1  # 5.0 only
     assert summary["rooms_while_learning"] == {}  # a policy with no runs is left out
     assert (out / "rooms_seeds.png").stat().st_size > 1000
+    assert (out / "curves_seeds.png").stat().st_size > 1000  # Figs. 4–7 over the seeds
     printed = capsys.readouterr().out
     assert "seeds 3–5" in printed and " 1/3" in printed
     # a used directory is refused and left as it was
@@ -106,6 +117,12 @@ def test_the_seeds_machinery_dirs_texts_spread_resume_and_refusals(tmp_path, mon
     assert cli.main([*args, "--overwrite"]) == 0 and [s for s, _ in calls] == [3, 4, 5]
 
 
+def test_the_curves_figure_is_left_out_when_a_run_has_no_curves(tmp_path):
+    (tmp_path / "seed_0").mkdir()
+    assert seeds_module.curves_seeds_plot(tmp_path, [tmp_path / "seed_0"]) is False
+    assert not (tmp_path / "curves_seeds.png").exists()
+
+
 @long_form
 def test_seeds_run_in_turn_each_as_its_own_run_and_their_spread_is_written(tmp_path, capsys):
     config_path = _write(tmp_path, FAST)
@@ -128,6 +145,7 @@ def test_seeds_run_in_turn_each_as_its_own_run_and_their_spread_is_written(tmp_p
         assert entry["seeds_reaching_paper_M"] == sum(m >= 4.75 for m in means)
     assert summary["rooms_while_learning"] == {}  # no curious phase in this config
     assert (out / "rooms_seeds.png").stat().st_size > 1000
+    assert (out / "curves_seeds.png").stat().st_size > 1000
     printed = capsys.readouterr().out
     assert "seeds 3–4" in printed and "imitation" in printed and "/2" in printed
     # a seed of the set is the single run of that seed: the same keys, the same numbers

@@ -5,8 +5,9 @@ the same experiment, and one network's 16-run mean moves by up to half a room wi
 draws alone. `run_seeds` runs seeds `config.seed`, …, `config.seed + N − 1` one after the
 other, each into `OUT/seed_S/` as `curio rooms` with `seed = S` writes it (the same keys, so the
 same numbers as that single run), in one `Setup`, so every phase compiles once for all the
-seeds. Then `OUT/metrics.json` gives each policy's mean rooms per seed and their spread, and
-`OUT/rooms_seeds.png` draws them.
+seeds. Then `OUT/metrics.json` gives each policy's mean rooms per seed and their spread,
+`OUT/rooms_seeds.png` draws them, and `OUT/curves_seeds.png` draws the training curves of
+Figs. 4–7 over the seeds.
 
 The seeds run in turn, not as one vmapped program: every phase is a pure function of its key
 and vmaps over seeds (`tests/experiments/test_rooms_vmap.py`), but on a CPU the vmapped
@@ -29,13 +30,14 @@ from typing import Any
 import numpy as np
 
 from curio.experiments.rooms.config import RoomsConfig, to_toml, with_world_speeds
-from curio.experiments.rooms.plots import _save
+from curio.experiments.rooms.plots import _save, window_mean
 from curio.experiments.rooms.run import RUN_FILES, run
 from curio.experiments.rooms.view import log
 from curio.experiments.rooms.worlds import make_setup
 
 PAPER_M = 4.75  # seed B's mean rooms entered of 6 (section III)
-_SEEDS_FILES = (*RUN_FILES, "rooms_seeds.png")  # a single run's, and the seeds' summary figure
+# a single run's, and the seeds' summary figures
+_SEEDS_FILES = (*RUN_FILES, "rooms_seeds.png", "curves_seeds.png")
 
 
 def seed_text(text: str, seed: int) -> str:
@@ -135,6 +137,81 @@ def rooms_seeds_plot(out: pathlib.Path, summary: dict[str, Any]) -> None:
     _save(fig, out / "rooms_seeds.png")
 
 
+def curves_seeds_plot(out: pathlib.Path, run_dirs: list[pathlib.Path]) -> bool:
+    """`curves_seeds.png`: Figs. 4–7 (imitation loss, autoencoder loss, the curious phase's
+    Q-loss and forward-model error) over the seeds: per curve the median over the seeds of its
+    100-update means, and a band from the lowest seed's to the highest's.
+
+    Returns whether it was drawn: False, and nothing written, when a run has no `curves.npz`.
+    """
+    paths = [pathlib.Path(d) / "curves.npz" for d in run_dirs]
+    if not paths or not all(p.exists() for p in paths):
+        return False
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    loaded = []
+    for path in paths:
+        with np.load(path) as z:
+            loaded.append({k: z[k] for k in z.files})
+    curious = sorted(
+        k[: -len("_q_loss")] for k in loaded[0] if k.endswith("_q_loss") and len(loaded[0][k])
+    )
+    window = 100
+
+    def band(ax, key, label, color, at=None):
+        series = [np.asarray(run[key], np.float64) for run in loaded if key in run]
+        if not series or not all(len(s) for s in series):
+            return
+        size = min(len(s) for s in series)
+        if at is None:  # per-update values: their 100-update means
+            rows = np.stack([window_mean(s[:size], window) for s in series])
+            x = np.arange(rows.shape[1]) * window
+        else:  # already sampled at `at`
+            rows, x = np.stack([s[:size] for s in series]), np.asarray(loaded[0][at])[:size]
+        ax.plot(x, np.median(rows, axis=0), color=color, label=label)
+        if len(rows) > 1:
+            ax.fill_between(x, rows.min(axis=0), rows.max(axis=0), color=color, alpha=0.2, lw=0)
+
+    fig, axes = plt.subplots(2, 2, figsize=(11, 6.5))
+    (a4, a5), (a6, a7) = axes
+    band(a4, "imitation_loss", "imitation", "tab:blue")
+    a4.set(
+        xlabel="imitation update (DAgger rounds' after the plain ones)",
+        ylabel="½‖targets − Q(s, ·)‖²",
+        title="Fig. 4: imitation loss",
+    )
+    band(a5, "ae_train", "train", "tab:blue")
+    band(a5, "ae_test", "test", "tab:orange", at="ae_test_at")
+    a5.set(
+        xlabel="pre-training update",
+        ylabel="½‖s − φ′(φ(s))‖² per frame",
+        title="Fig. 5: autoencoder loss",
+    )
+    colors = dict(zip(curious, plt.rcParams["axes.prop_cycle"].by_key()["color"], strict=False))
+    for policy in curious:
+        band(a6, f"{policy}_q_loss", policy, colors[policy])
+        band(a7, f"{policy}_fm_loss", policy, colors[policy])
+    a6.set(xlabel="curious update", ylabel="½(y − Q(s, a))²", title="Fig. 6: Q-loss while curious")
+    a7.set(
+        xlabel="curious update",
+        ylabel="½‖φ(s′) − θ(φ(s), a)‖²",
+        title="Fig. 7: forward-model prediction error",
+    )
+    for ax in axes.flat:
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=8)
+    fig.suptitle(
+        f"{len(paths)} seeds: the median of each seed's 100-update means, the band from the "
+        "lowest seed's to the highest's",
+        fontsize=10,
+    )
+    _save(fig, out / "curves_seeds.png")
+    return True
+
+
 def run_seeds(
     config: RoomsConfig,
     out: str | pathlib.Path,
@@ -149,8 +226,8 @@ def run_seeds(
 
     Args:
       config: the experiment; its `seed` is the first seed.
-      out: the directory of the seeds' run directories, their `metrics.json` and
-        `rooms_seeds.png`.
+      out: the directory of the seeds' run directories, their `metrics.json`,
+        `rooms_seeds.png` and `curves_seeds.png` (`curves_seeds_plot`).
       seeds: how many seeds, at least 1.
       overwrite: replace what an earlier run left in `out` (otherwise that is an error and
         nothing in `out` is touched).
@@ -232,4 +309,5 @@ def run_seeds(
     summary = seeds_metrics(per_seed, timings)
     (out / "metrics.json").write_text(json.dumps(summary, indent=2))
     rooms_seeds_plot(out, summary)
+    curves_seeds_plot(out, [out / f"seed_{seed}" for seed in texts])
     return summary
