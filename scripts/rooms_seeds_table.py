@@ -12,7 +12,7 @@ B. its evaluation runs, learning off, enter ≥ 4.75; C. learning off, it enters
 claim is reproduced at ≥ 9 seeds of 10 (≥ 90 %).
 
 `--out MERGED` also writes MERGED/metrics.json (as `curio rooms --seeds` writes it, for the
-merged seeds) and MERGED/rooms_seeds.png.
+merged seeds), MERGED/rooms_seeds.png and MERGED/curves_seeds.png.
 """
 
 from __future__ import annotations
@@ -28,7 +28,12 @@ from scipy import stats
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from curio.experiments.rooms.seeds import PAPER_M, rooms_seeds_plot, seeds_metrics  # noqa: E402
+from curio.experiments.rooms.seeds import (  # noqa: E402
+    PAPER_M,
+    curves_seeds_plot,
+    rooms_seeds_plot,
+    seeds_metrics,
+)
 
 
 def per_seed(runs: list[pathlib.Path]) -> dict[int, dict]:
@@ -115,7 +120,12 @@ def main(argv=None) -> int:
         summary = seeds_metrics(seeds, {"merged_from": [str(r) for r in args.runs]})
         (args.out / "metrics.json").write_text(json.dumps(summary, indent=1))
         rooms_seeds_plot(args.out, summary)
-        print(f"\nmerged: {args.out / 'metrics.json'}, {args.out / 'rooms_seeds.png'}")
+        dirs = [d for run in args.runs for d in (sorted(run.glob("seed_*")) or [run])]
+        drawn = curves_seeds_plot(args.out, dirs)
+        print(
+            f"\nmerged: {args.out / 'metrics.json'}, {args.out / 'rooms_seeds.png'}"
+            + (f", {args.out / 'curves_seeds.png'}" if drawn else "")
+        )
     return 0
 
 
