@@ -19,9 +19,11 @@ process, as `python -m MODULE ARGS` would, with a daemon thread that writes one 
 - `threads`, `gc_objects` (the objects the cyclic collector tracks; counted every tenth sample,
   since counting them walks every object).
 
-`--baseline-after` seconds in, it takes a `tracemalloc` snapshot, and when the module ends (or
-is interrupted) it writes FILE.top.json: the `--top` source lines whose Python allocations grew
-most since then, with their size and block counts. The snapshot costs one pause of the module's
+`--baseline-after` seconds in, it takes a `tracemalloc` snapshot, and `--final-after` seconds in
+(or when the module ends, if sooner) a second one, and writes FILE.top.json: the `--top` source
+lines whose Python allocations grew most between the two, with their size and block counts.
+Taking the second while the module still runs keeps its shutdown (a last checkpoint, a log's
+flush) out of what "grew". The snapshot costs one pause of the module's
 threads (the GIL is held while it is taken), about 0.1–1 s; the sampling, a few ms a sample.
 `tracemalloc` itself slows every Python allocation (by about a third in allocation-heavy code),
 so a run under the probe is slower than without it.
@@ -102,9 +104,12 @@ def sample(mallinfo, count_objects: bool) -> dict:
 
 
 class Probe(threading.Thread):
-    def __init__(self, out: str, every: float, baseline_after: float, top: int):
+    def __init__(self, out, every, baseline_after, top, final_after=None):
         super().__init__(name="memory-probe", daemon=True)
         self.out, self.every, self.baseline_after, self.top = out, every, baseline_after, top
+        self.final_after = final_after
+        self.final: tracemalloc.Snapshot | None = None
+        self.final_t: float | None = None
         self.baseline: tracemalloc.Snapshot | None = None
         self.baseline_t: float | None = None
         self._done = threading.Event()
@@ -115,9 +120,17 @@ class Probe(threading.Thread):
         n = 0
         with open(self.out, "a") as f:
             while not self._done.wait(self.every):
-                if self.baseline is None and time.monotonic() - self._t0 >= self.baseline_after:
+                since = time.monotonic() - self._t0
+                if self.baseline is None and since >= self.baseline_after:
                     self.baseline = _snapshot()
                     self.baseline_t = time.monotonic()
+                elif (
+                    self.final is None
+                    and self.baseline is not None
+                    and self.final_after is not None
+                    and since >= self.final_after
+                ):
+                    self.final, self.final_t = _snapshot(), time.monotonic()
                 f.write(json.dumps(sample(self._mallinfo, n % 10 == 0)) + "\n")
                 f.flush()
                 n += 1
@@ -130,9 +143,14 @@ class Probe(threading.Thread):
         if self.baseline is None:
             result = {"baseline": None, "why": f"the module ended before {self.baseline_after} s"}
         else:
-            diff = _snapshot().compare_to(self.baseline, "lineno")
+            if self.final is None:
+                self.final, self.final_t = _snapshot(), time.monotonic()
+            diff = self.final.compare_to(self.baseline, "lineno")
+            diff.sort(key=lambda d: d.size_diff, reverse=True)  # the most grown first
             result = {
-                "seconds_since_baseline": round(time.monotonic() - self.baseline_t, 1),
+                "seconds_since_baseline": round(self.final_t - self.baseline_t, 1),
+                "final_at_exit": self.final_after is None
+                or self.final_t - self._t0 < self.final_after,
                 "python_growth_mb": sum(d.size_diff for d in diff) / 2**20,
                 "top": [
                     {
@@ -170,6 +188,12 @@ def main(argv=None) -> int:
     parser.add_argument(
         "--baseline-after", type=float, default=120.0, help="s before the baseline snapshot"
     )
+    parser.add_argument(
+        "--final-after",
+        type=float,
+        default=None,
+        help="s before the second snapshot (default: at exit)",
+    )
     parser.add_argument("--frames", type=int, default=1, help="tracemalloc's frames a block")
     parser.add_argument("--top", type=int, default=25, help="lines in FILE.top.json")
     args = parser.parse_args(argv[:split])
@@ -177,7 +201,7 @@ def main(argv=None) -> int:
         parser.error("--every must be > 0, --baseline-after ≥ 0, --frames and --top ≥ 1")
     module, rest = argv[split + 2], argv[split + 3 :]
     tracemalloc.start(args.frames)
-    probe = Probe(args.out, args.every, args.baseline_after, args.top)
+    probe = Probe(args.out, args.every, args.baseline_after, args.top, args.final_after)
     probe.start()
     sys.argv = [module, *rest]
     try:

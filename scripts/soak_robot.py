@@ -240,7 +240,9 @@ def main(argv=None) -> int:
         probe_path.unlink(missing_ok=True)
         prefix += [
             str(ROOT / "scripts" / "memory_probe.py"), "--out", str(probe_path),
-            "--every", str(args.sample), "--baseline-after", "120", "--",
+            "--every", str(args.sample), "--baseline-after", "120",
+            # the second snapshot before the loop's end (its start-up takes 15-30 s)
+            "--final-after", str(max(180.0, args.minutes * 60 - 30)), "--",
         ]  # fmt: skip
     command = [
         *prefix, "-m", "curio.cli", "robot", "--port", "fake", "--camera", "fake",
@@ -290,6 +292,11 @@ def _soak(args, command, out, log_path, started, load_before, invocation, steal)
         return 1
     m = json.loads(metrics_path.read_text())
     warm = (running_at or 0.0) + 60.0  # a minute after the loop started: JAX's caches are full
+    # the samples while the loop ran: its end (the last checkpoint, the log's flush, the
+    # metrics) allocates for a few seconds, which is not growth over the hours
+    end = (running_at or 0.0) + args.minutes * 60
+    agent_mem = [(t, mb) for t, mb in agent_mem if t <= end]
+    driver_mem = [(t, mb) for t, mb in driver_mem if t <= end]
     agent_growth, driver_growth = growth(agent_mem, warm), growth(driver_mem, warm)
     agent_late = second_half(agent_mem, warm)
     trail = json.loads((out / "stops.json").read_text())
@@ -366,7 +373,7 @@ def _soak(args, command, out, log_path, started, load_before, invocation, steal)
         f"| memory, agent | {_mem(agent_mem)}, growth {_f(agent_growth)} MB/h after warm-up, "
         f"{_f(agent_late)} MB/h over its second half |",
         f"| memory, driver | {_mem(driver_mem)}, growth {_f(driver_growth)} MB/h |",
-        *probe_rows(out.parent / f"{out.name}.memory.jsonl", started, warm),
+        *probe_rows(out.parent / f"{out.name}.memory.jsonl", started, warm, end),
         f"| scheduling | driver {trail['priority']['driver']}, fake "
         f"{trail['priority']['fake']}; the driver's longest gap between looks "
         f"{_f(trail['driver_max_gap_ms'])} ms |",
@@ -400,7 +407,7 @@ PARTS = {  # memory_probe.py's fields, as the table names them
 }
 
 
-def probe_rows(path: pathlib.Path, started: float, warm: float) -> list[str]:
+def probe_rows(path: pathlib.Path, started: float, warm: float, end: float) -> list[str]:
     """The table's rows for a probed run (`--probe`): each part of the agent's memory, first and
     last sample and its growth after warm-up and over the second half; the lines whose Python
     allocations grew most are printed. No rows for a run without the probe."""
@@ -408,6 +415,7 @@ def probe_rows(path: pathlib.Path, started: float, warm: float) -> list[str]:
         return []
     with open(path) as f:
         samples = [json.loads(line) for line in f if line.strip()]
+    samples = [s for s in samples if s["t"] - started <= end]  # while the loop ran
     if not samples:
         return []
     parts = []
@@ -418,9 +426,11 @@ def probe_rows(path: pathlib.Path, started: float, warm: float) -> list[str]:
                 f"{name} {series[0][1]:.0f} → {series[-1][1]:.0f} MB, "
                 f"{_f(growth(series, warm))} / {_f(second_half(series, warm))} MB/h"
             )
-    objects = [s["gc_objects"] for s in samples if "gc_objects" in s]
+    # counted after the warm-up: the loop freezes what its start made (gc.freeze), and the
+    # collector then tracks only what came after
+    objects = [s["gc_objects"] for s in samples if "gc_objects" in s and s["t"] - started >= warm]
     if objects:
-        parts.append(f"objects the collector tracks {objects[0]} first, {max(objects)} at most")
+        parts.append(f"objects the collector tracks {objects[0]} → {objects[-1]} after warm-up")
     top_path = path.parent / f"{path.stem}.top.json"  # as memory_probe.py names it
     if top_path.exists():
         top = json.loads(top_path.read_text())
