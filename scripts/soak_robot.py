@@ -91,6 +91,12 @@ def driver_pid(pid: int) -> int | None:
     return None
 
 
+def final_after(minutes: float) -> float:
+    """s after the agent's start of the probe's second snapshot: before the loop's end (its
+    start-up takes 15-30 s), at least a minute after the baseline's (120 s)."""
+    return max(180.0, minutes * 60 - 30)
+
+
 def growth(samples: list[tuple[float, float]], skip_s: float) -> float | None:
     """MB an hour: the slope of a least-squares line through the samples after `skip_s` s (None
     for less than a minute of them)."""
@@ -242,7 +248,7 @@ def main(argv=None) -> int:
             str(ROOT / "scripts" / "memory_probe.py"), "--out", str(probe_path),
             "--every", str(args.sample), "--baseline-after", "120",
             # the second snapshot before the loop's end (its start-up takes 15-30 s)
-            "--final-after", str(max(180.0, args.minutes * 60 - 30)), "--",
+            "--final-after", str(final_after(args.minutes)), "--",
         ]  # fmt: skip
     command = [
         *prefix, "-m", "curio.cli", "robot", "--port", "fake", "--camera", "fake",
@@ -295,6 +301,8 @@ def _soak(args, command, out, log_path, started, load_before, invocation, steal)
     # the samples while the loop ran: its end (the last checkpoint, the log's flush, the
     # metrics) allocates for a few seconds, which is not growth over the hours
     end = (running_at or 0.0) + args.minutes * 60
+    if args.probe:  # and before the probe's second snapshot, whose copy of the traces is RSS too
+        end = min(end, final_after(args.minutes))
     agent_mem = [(t, mb) for t, mb in agent_mem if t <= end]
     driver_mem = [(t, mb) for t, mb in driver_mem if t <= end]
     agent_growth, driver_growth = growth(agent_mem, warm), growth(driver_mem, warm)
