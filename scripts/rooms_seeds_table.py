@@ -33,6 +33,7 @@ from curio.experiments.rooms.seeds import (  # noqa: E402
     curves_seeds_plot,
     rooms_seeds_plot,
     seeds_metrics,
+    spread,
 )
 
 
@@ -83,18 +84,18 @@ def main(argv=None) -> int:
             table[p].append(v)
         print(f"| {seed} | " + " | ".join(f"{v:.2f}" for v in row) + " |")
     n = len(seeds)
+    spreads = {p: spread(v) for p, v in table.items()}  # as `curio rooms --seeds` sums them up
     print(
         f"| mean ± sd ({n} seeds) | "
-        + " | ".join(
-            f"{np.mean(v):.2f} ± {np.std(v, ddof=1) if n > 1 else 0:.2f}" for v in table.values()
-        )
+        + " | ".join(f"{s['mean']:.2f} ± {s['sd']:.2f}" for s in spreads.values())
         + " |"
     )
-    learn = np.array(table[f"{args.policy} while learning"])
     off = np.array(table[args.policy])
     base = np.array(table[args.baseline])
     diff = off - base
-    a, b, c = int(np.sum(learn >= PAPER_M)), int(np.sum(off >= PAPER_M)), int(np.sum(diff > 0))
+    a = spreads[f"{args.policy} while learning"]["seeds_reaching_paper_M"]
+    b = spreads[args.policy]["seeds_reaching_paper_M"]
+    c = int(np.sum(diff > 0))
     p_c = (
         float(stats.wilcoxon(off, base, alternative="greater").pvalue)
         if n > 1 and np.any(diff != 0)
