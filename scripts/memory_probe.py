@@ -74,11 +74,12 @@ def _mallinfo():
     return fn
 
 
-def status_mb() -> dict[str, float]:
-    """VmRSS and its RssAnon / RssFile / RssShmem split, MB, and the thread count."""
+def status_mb(pid: int | str = "self") -> dict[str, float]:
+    """VmRSS and its RssAnon / RssFile / RssShmem split, MB, and the thread count, of process
+    `pid` (this one by default), from /proc/PID/status; OSError once the process is gone."""
     keys = {"VmRSS": "rss_mb", "RssAnon": "anon_mb", "RssFile": "file_mb", "RssShmem": "shmem_mb"}
     out: dict[str, float] = {}
-    with open("/proc/self/status") as f:
+    with open(f"/proc/{pid}/status") as f:
         for line in f:
             name, _, rest = line.partition(":")
             if name in keys:

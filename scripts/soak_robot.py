@@ -54,6 +54,7 @@ import time
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import numpy as np
 from bench_horde import heading, machine
+from memory_probe import status_mb
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
@@ -61,13 +62,9 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 def rss_mb(pid: int) -> float | None:
     """The resident memory of process `pid`, MB (None once it is gone)."""
     try:
-        with open(f"/proc/{pid}/status") as f:
-            for line in f:
-                if line.startswith("VmRSS:"):
-                    return int(line.split()[1]) / 1024
+        return status_mb(pid).get("rss_mb")
     except OSError:
         return None
-    return None
 
 
 def children(pid: int) -> list[int]:
