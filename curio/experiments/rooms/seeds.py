@@ -272,7 +272,8 @@ def run_seeds(
                 f"{out} holds seeds this run does not ({', '.join(p.name for p in others)}); "
                 "resume with the same config and --seeds, or choose another --out"
             )
-        earlier = [p for p in earlier if p.name not in {f"seed_{seed}" for seed in kept}]
+        kept_dirs = {f"seed_{seed}" for seed in kept}
+        earlier = [p for p in earlier if p.name not in kept_dirs]
     elif earlier and not overwrite:
         raise ValueError(
             f"{out} already holds a run; replace it with --overwrite, finish it with --resume, "
