@@ -1,7 +1,7 @@
 """Run a Python module with its memory watched from inside: where the resident memory goes.
 
     python scripts/memory_probe.py --out FILE.jsonl [--every 10] [--baseline-after 120] \\
-        [--frames 1] [--top 25] -- -m curio.cli robot --port fake ...
+        [--final-after S] [--frames 1] [--top 25] -- -m curio.cli robot --port fake ...
 
 The probe starts `tracemalloc` before the module is imported, then runs it (`runpy`) in this
 process, as `python -m MODULE ARGS` would, with a daemon thread that writes one JSON line every
@@ -23,10 +23,11 @@ process, as `python -m MODULE ARGS` would, with a daemon thread that writes one 
 (or when the module ends, if sooner) a second one, and writes FILE.top.json: the `--top` source
 lines whose Python allocations grew most between the two, with their size and block counts.
 Taking the second while the module still runs keeps its shutdown (a last checkpoint, a log's
-flush) out of what "grew". The snapshot costs one pause of the module's
-threads (the GIL is held while it is taken), about 0.1–1 s; the sampling, a few ms a sample.
-`tracemalloc` itself slows every Python allocation (by about a third in allocation-heavy code),
-so a run under the probe is slower than without it.
+flush) out of what "grew". Each snapshot pauses the module's threads while it is taken (the
+GIL is held) and is a copy of every trace, which the resident memory then counts (52 MB in
+`curio robot`'s agent: samples after the second snapshot are not the module's own growth).
+`tracemalloc` itself slows every Python allocation, so a run under the probe is slower than
+without it (`curio robot`'s step p99 in a loaded soak: BENCHMARKS.md).
 
 Not part of CI: `scripts/soak_robot.py --probe` runs its soak under it.
 """
