@@ -14,3 +14,11 @@ if not _os.environ.get("CURIO_KEEP_XLA_FLAGS") and _XLA_FLAG.split("=")[0] not i
     "XLA_FLAGS", ""
 ):
     _os.environ["XLA_FLAGS"] = f"{_os.environ.get('XLA_FLAGS', '')} {_XLA_FLAG}".strip()
+
+# glibc's malloc maps and unmaps XLA's large temporary buffers afresh at every step, so a step of
+# a horde of 100,000 GVFs spends half its time in page faults; CURIO_HOLD_FREED_MEMORY=1 keeps
+# freed memory for reuse (`curio.memory`, off by default: the process stays at its peak memory)
+if _os.environ.get("CURIO_HOLD_FREED_MEMORY", "0") not in ("", "0"):
+    from curio.memory import hold_freed_memory as _hold
+
+    _hold()

@@ -309,6 +309,11 @@ def main(argv=None) -> int:
     parser.add_argument(
         "--window", type=int, default=None, help="the fast horde's window W (default: its own)"
     )
+    parser.add_argument(
+        "--hold-memory",
+        action="store_true",
+        help="keep freed memory for reuse (curio.memory.hold_freed_memory) before JAX starts",
+    )
     parser.add_argument("--json", metavar="FILE", help="write the results as JSON")
     parser.add_argument("--markdown", metavar="FILE", help="append the table to FILE")
     args = parser.parse_args(argv)
@@ -327,9 +332,18 @@ def main(argv=None) -> int:
     if args.window is not None and args.window < 1:
         parser.error("--window must be at least 1")
     globals()["WINDOW"] = args.window
+    held = False
+    if args.hold_memory:
+        from curio.memory import hold_freed_memory
+
+        held = hold_freed_memory()
+        if not held:
+            parser.error("--hold-memory: this C library has no glibc mallopt")
     command = "python " + " ".join([os.path.relpath(sys.argv[0]), *sys.argv[1:]])
     print(f"machine: {machine()}")
     print(f"command: {command}")
+    if held or os.environ.get("CURIO_HOLD_FREED_MEMORY", "0") not in ("", "0"):
+        print("malloc: freed memory held for reuse (curio.memory.hold_freed_memory)")
     bandwidth = measure_bandwidth() if "fast_horde" in methods else None
     if bandwidth:
         print(f"memory bandwidth (y = a·x + b over 512 MiB, read + write): {bandwidth:.1f} GB/s")

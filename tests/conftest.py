@@ -61,3 +61,8 @@ if os.environ.get("CURIO_TEST_JAX_CACHE", "1") != "0":
     for _name, _value in _settings.items():
         jax.config.update(_name, _value)
         os.environ[_name.upper()] = str(_value)  # for child processes' JAX
+
+# the `curio` commands the tests start keep no whole programs (`curio.programs`): a command
+# whose program the session's persistent cache already holds would compile it once more in the
+# background to keep it, CPU that no test needs. tests/test_programs.py turns them on itself
+os.environ["CURIO_PROGRAMS"] = "0"

@@ -21,11 +21,13 @@ ALLOWED = {
     "config": set(),
     "log": set(),
     "interrupts": set(),  # Ctrl-C and SIGTERM that a garbage collection cannot swallow
+    "programs": set(),  # compiled programs kept whole on disk (the command turns it on)
+    "memory": set(),  # glibc's malloc told to keep freed memory (opt-in, before JAX starts)
     "models": {"core", "config"},
     "envs": {"core", "config"},
     "agents": {"core", "models", "config"},
-    "robot": {"core", "agents", "envs", "config", "log", "interrupts"},  # envs: the fake's world
-    "experiments": {"core", "models", "envs", "agents", "reference", "config", "log"},
+    "robot": {"core", "agents", "envs", "config", "log", "interrupts", "programs"},  # envs: fake
+    "experiments": {"core", "models", "envs", "agents", "reference", "config", "log", "programs"},
 }
 ALLOWED["cli"] = set(ALLOWED) | {"compile_cache"}
 

@@ -68,6 +68,7 @@ class ChunkBar:
         self.started = time.perf_counter()
         self.compile_s = 0.0  # every compile inside `chunk()` so far
         self.cache_hits = 0  # programs loaded from JAX's persistent compilation cache instead
+        self.program_hits = 0  # programs loaded whole from `curio.programs` (`loaded_whole`)
         self.done_count = first
         self._said_compiling = False
 
@@ -92,7 +93,7 @@ class ChunkBar:
         self._said_compiling = True
         if first:
             self._write("  compiling the chunk program … ")
-        before, hits = self.compile_s, self.cache_hits
+        before, hits, whole = self.compile_s, self.cache_hits, self.program_hits
         began = time.perf_counter()
         jax.monitoring.register_event_duration_secs_listener(self._listener)
         jax.monitoring.register_event_listener(self._counter)
@@ -103,14 +104,29 @@ class ChunkBar:
             jax.monitoring.unregister_event_listener(self._counter)
         # programs compiled at once on several threads report durations that overlap: the
         # block's compiling is at most its wall time
-        self.compile_s = before + min(self.compile_s - before, time.perf_counter() - began)
+        wall = time.perf_counter() - began
+        if self.program_hits > whole:  # loaded whole: the block's time is the loading
+            self.compile_s = max(self.compile_s, before + wall)
+        self.compile_s = before + min(self.compile_s - before, wall)
         if first:
-            # compiled here, loaded from the persistent cache, or already compiled in this process
+            # loaded whole, compiled here, loaded from the persistent cache, or already
+            # compiled in this process
             took = self.compile_s - before
-            cached = " (loaded from the compilation cache)" if self.cache_hits > hits else ""
-            self._write(
-                f"{took:.1f} s{cached}\n" if took else "none (compiled earlier in this process)\n"
-            )
+            if self.program_hits > whole:
+                said = f"{took:.1f} s (loaded whole, neither traced nor compiled)\n"
+            elif not took:
+                said = "none (compiled earlier in this process)\n"
+            elif self.cache_hits > hits:
+                said = f"{took:.1f} s (loaded from the compilation cache)\n"
+            else:
+                said = f"{took:.1f} s\n"
+            self._write(said)
+
+    def loaded_whole(self, count: int = 1) -> None:
+        """`count` programs came whole from `curio.programs` (perhaps loaded on another thread
+        before the block began), so the first chunk's line says they were neither traced nor
+        compiled."""
+        self.program_hits += count
 
     def running_s(self) -> float:
         """Seconds since the bar began, less the compiling."""

@@ -28,6 +28,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from curio import programs
 from curio.agents.surprise import RANGES, ROTATION, AgentConfig, SurpriseAgent
 from curio.config import check_table, read_toml
 from curio.core.behavior import ROTATE_CCW
@@ -311,8 +312,6 @@ def run(
     Returns:
       The metrics dict, or None when stopped early.
     """
-    from curio.agents.checkpoint import Checkpointer
-
     if seeds < 1:
         raise ValueError(f"seeds must be at least 1, got {seeds}")
     out = pathlib.Path(out)
@@ -339,27 +338,56 @@ def run(
         saved.write_text(json.dumps(resolved, indent=2))
         (out / "config.toml").write_text(config_text or _to_toml(config))
 
+    bounds = [*range(0, rc.total, rc.chunk_steps), rc.total]
+    chunks = list(itertools.pairwise(bounds))
     _, _, init_all, chunk_all, truth_all = _make(config)
+    # the programs kept whole, loaded on a thread while the keys are drawn and the checkpoints
+    # read (a fresh run's first chunk is a whole one). Not before `_make`: unpickling them
+    # imports the modules of the world's and the agent's types, which that thread must not
+    # import while this one does
+    key, first_steps = f"{config!r} seeds={seeds}", chunks[0][1] - chunks[0][0]
+    kept = _on_thread(lambda: _load(key, first_steps), "curio-load-programs")
     base = jax.random.key(rc.seed)
     keys = jax.vmap(lambda s: jax.random.fold_in(base, s))(jnp.arange(2, seeds + 2))
     keys = jnp.stack([keys, keys], axis=1)  # the control run shares its seed's key
     control = jnp.tile(jnp.array([False, True]), (seeds, 1))
 
-    bounds = [*range(0, rc.total, rc.chunk_steps), rc.total]
-    chunks = list(itertools.pairwise(bounds))
-    with Checkpointer(out / "checkpoints") as ckpt:
-        latest = ckpt.latest_step() if resume else None
+    with contextlib.ExitStack() as stack:
+        opened = []
+
+        def checkpoints():
+            """The run's checkpointer, opened at first use: a fresh run's first use comes while
+            its first chunk runs, so that importing orbax (a third of a second) waits for
+            nothing."""
+            if not opened:
+                from curio.agents.checkpoint import Checkpointer
+
+                opened.append(stack.enter_context(Checkpointer(out / "checkpoints")))
+            return opened[0]
+
+        latest = checkpoints().latest_step() if resume else None
         first = 0 if latest is None else latest + 1
         bar = console.ChunkBar(len(chunks), first=first, enabled=progress)
         # the chunk program for the length of the first chunk to run (all but a shorter last)
         steps = chunks[first][1] - chunks[first][0] if first < len(chunks) else None
         with bar.chunk():  # the bar's first: it compiles the programs
-            carry, compiled, worlds_info = _compile(init_all, chunk_all, keys, control, steps)
+            init, chunk = kept()
+            bar.loaded_whole((init is not None) + (chunk is not None and steps == first_steps))
+            carry, compiled, worlds_info = _compile(
+                init_all,
+                chunk_all,
+                keys,
+                control,
+                steps,
+                key,
+                init=init,
+                chunk=chunk if steps == first_steps else None,
+            )
         # the truth's roll-outs compile beside the chunks after the first (which comes as soon
         # as it can); the first chunks do not sample the truth
         truth = _Ahead(truth_all, worlds_info)
         if latest is not None:
-            carry = _unpack(ckpt.restore(latest, like=_pack(carry)), carry)
+            carry = _unpack(checkpoints().restore(latest, like=_pack(carry)), carry)
         for index in range(first, len(chunks)):
             if stop_after_chunks is not None and index >= stop_after_chunks:
                 return None
@@ -370,6 +398,7 @@ def run(
                 else:  # a shorter last chunk: its own program
                     carry, (series, worlds) = chunk_all(carry, start, end - start, keys, control)
                 series = (*series, _truth(truth, worlds, start, end, rc))
+            ckpt = checkpoints()  # while the chunk runs (JAX dispatches it and returns)
             arrays = {name: np.asarray(v) for name, v in zip(sm.RUN_KEYS, series, strict=True)}
             tmp = out / "chunks" / f".chunk_{index:05d}.npz"
             np.savez(tmp, **arrays)
@@ -401,27 +430,51 @@ def run(
     return metrics
 
 
-def _compile(init_all, chunk_all, keys, control, steps: int | None):
-    """The runs' first carry, and the chunk program of `steps` steps compiled for it (None:
-    no chunk to run, and no chunk program).
+def _load(key: str, steps: int):
+    """The initialisation and the chunk program of `steps` steps, each as `curio.programs`
+    keeps it or None."""
+    init = programs.load("surprise-init", f"{key} init")
+    return init, programs.load("surprise-chunk", f"{key} chunk of {steps} steps")
 
-    The two programs compile at once, the initialisation's on a thread of its own: XLA's
-    compile releases the interpreter lock, and each is traced only once (the chunk's from the
-    initialisation's output shapes). One after the other, a first run (an empty compilation
-    cache) spent 3.9 s on the initialisation and 4.8 s on the chunk before its first chunk ran.
+
+def _compile(
+    init_all, chunk_all, keys, control, steps: int | None, key: str, *, init=None, chunk=None
+):
+    """The runs' first carry, and the chunk program of `steps` steps compiled for it (None:
+    no chunk to run, and no chunk program), with the shapes of a chunk's world states.
+
+    Both programs come whole from `curio.programs` where the `curio` command keeps them (`key`:
+    the config and the seeds, which with curio's code decide both; `init` and `chunk`: those
+    already loaded): a warm start then neither traces nor lowers them. Otherwise they compile
+    at once, the initialisation's on a thread of its own: XLA's compile releases the
+    interpreter lock, and each is traced only once (the chunk's from the initialisation's
+    output shapes). One after the other, a first run (an empty compilation cache) spent 3.9 s
+    on the initialisation and 4.8 s on the chunk before its first chunk ran.
     """
-    lowered = init_all.lower(keys)
-    init = _on_thread(lowered.compile, "curio-compile-init")
-    chunk = worlds = None
+    init_key, chunk_key = f"{key} init", f"{key} chunk of {steps} steps"
+    if chunk is None and steps is not None:
+        chunk = programs.load("surprise-chunk", chunk_key)
+    if init is None:
+        lowered = init_all.lower(keys)
+        wait = _on_thread(
+            lambda: programs.compile_and_save("surprise-init", init_key, lowered),
+            "curio-compile-init",
+        )
+        shapes = lowered.out_info
+    else:
+        wait, shapes = (lambda: init), init.out_info
+    # the chunk is lowered for the shapes and types alone, whichever way the init came
+    shapes = jax.tree.map(lambda s: jax.ShapeDtypeStruct(s.shape, s.dtype), shapes)
     try:
-        if steps is not None:
-            chunk_lowered = chunk_all.lower(lowered.out_info, 0, steps, keys, control)
-            chunk, worlds = chunk_lowered.compile(), chunk_lowered.out_info[1][1]
+        if steps is not None and chunk is None:
+            chunk_lowered = chunk_all.lower(shapes, 0, steps, keys, control)
+            chunk = programs.compile_and_save("surprise-chunk", chunk_key, chunk_lowered)
     except BaseException:
         with contextlib.suppress(BaseException):
-            init()  # joined; the chunk's error is the one raised
+            wait()  # joined; the chunk's error is the one raised
         raise
-    return init()(keys), chunk, worlds
+    worlds = None if chunk is None else chunk.out_info[1][1]
+    return wait()(keys), chunk, worlds
 
 
 def _on_thread(fn, name: str):

@@ -67,6 +67,21 @@ def test_a_program_loaded_from_the_persistent_cache_says_so(clock):
     )
 
 
+def test_programs_loaded_whole_say_so_and_their_loading_counts_as_compiling(clock):
+    """Programs loaded whole (`curio.programs`) on another thread emit no compile event in the
+    block: the block's wall time is their loading, and the line says they were not compiled."""
+    out = io.StringIO()
+    bar = console.ChunkBar(3, stream=out)
+    with bar.chunk():
+        bar.loaded_whole(2)
+        clock.now += 0.3
+    bar.done(1)
+    assert out.getvalue().startswith(
+        "  compiling the chunk program … 0.3 s (loaded whole, neither traced nor compiled)\n"
+    )
+    assert bar.compile_s == pytest.approx(0.3) and bar.running_s() == 0.0
+
+
 def test_programs_compiled_at_once_count_as_the_time_they_took(clock):
     """Two programs compiled on two threads at once report 6 s and 5 s in 7 s of wall time:
     the compiling is 7 s, not 11, and the running time after it is not below zero."""

@@ -259,3 +259,28 @@ def test_agent_step_is_one_jitted_function_on_a_create_observation():
         ((a2, next_obs, jax.random.PRNGKey(3)), {}),
         ((other, state.obs, jax.random.PRNGKey(4)), {}),
     )
+
+
+def test_a_second_start_loads_its_programs_whole_and_writes_the_same_run(
+    tiny_run, tmp_path, capsys
+):
+    """With the store the `curio` command keeps (`curio.programs`), the first run keeps its
+    initialisation and chunk programs and the second loads them without tracing: the same
+    time series, bit for bit, as the run that compiled them in this process's own way."""
+    from curio import programs
+
+    config, out, _ = tiny_run
+    before = programs.directory()
+    programs.enable(tmp_path / "programs")
+    try:
+        surprise.run(config, tmp_path / "a", seeds=2, config_text=TINY, progress=False)
+        programs.wait_for_background()  # a program the session's cache gave back: kept afresh
+        assert len(list((tmp_path / "programs").glob("surprise-*.program"))) == 2
+        surprise.run(config, tmp_path / "b", seeds=2, config_text=TINY)
+    finally:
+        programs.enable(before)
+    assert "(loaded whole, neither traced nor compiled)" in capsys.readouterr().err
+    ts, again = np.load(out / "timeseries.npz"), np.load(tmp_path / "b" / "timeseries.npz")
+    assert sorted(ts.files) == sorted(again.files)
+    for name in ts.files:
+        np.testing.assert_array_equal(ts[name], again[name], err_msg=name)
