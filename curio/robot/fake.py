@@ -77,8 +77,10 @@ __all__ = [
     "FakeCamera",
     "FakeHandle",
     "FaultSpec",
+    "Starting",
     "plan_faults",
     "spawn",
+    "start",
 ]
 
 PERIOD_S = oi.SLOT_S  # a stream frame, and one step of the simulated body, every 15 ms
@@ -342,6 +344,84 @@ def spawn(
 ) -> FakeHandle:
     """Start a fake Create in a child process on a pseudo-terminal; returns once it streams.
 
+    The same as `start(...).wait()`; see `start` for the arguments.
+    """
+    return start(
+        model,
+        faults=faults,
+        seed=seed,
+        camera=camera,
+        record_dir=record_dir,
+        priority=priority,
+        world=world,
+        fov=fov,
+    ).wait()
+
+
+class Starting:
+    """A fake Create whose child process is starting (`start`): `wait()` returns its handle once
+    it streams; `cancel()` ends it, if it is not wanted after all."""
+
+    def __init__(self, process, records, clean_up, handle, *, tmpdir, shm_name):
+        self._process, self._records, self._clean_up = process, records, clean_up
+        self.tmpdir, self.shm_name = tmpdir, shm_name  # what `cancel` removes
+        self._handle = handle  # makes the FakeHandle
+        self._made: FakeHandle | None = None
+        self.port = None  # the pty's path, once it streams
+
+    def wait(self) -> FakeHandle:
+        """The fake's handle, once it streams (at most READY_TIMEOUT_S).
+
+        Raises:
+          RuntimeError: the child failed to start (its traceback in the message) or did not
+            start in time; nothing of it is left.
+          KeyboardInterrupt: Ctrl-C or SIGTERM while it starts; nothing of it is left.
+        """
+        if self._made is not None:
+            return self._made
+        records = self._records
+        try:
+            started = records.ready.wait(READY_TIMEOUT_S)
+        except KeyboardInterrupt:
+            self._clean_up()
+            raise
+        if not started:
+            self._clean_up()
+            raise RuntimeError(f"the fake Create did not start in {READY_TIMEOUT_S:.0f} s")
+        if records.t0 is None:
+            self._process.wait(5.0)
+            code = self._process.returncode
+            self._clean_up()
+            raise RuntimeError(
+                f"the fake Create failed to start (exit {code}):\n{records.error or ''}"
+            )
+        self._made = self._handle()
+        self.port = self._made.port
+        return self._made
+
+    def cancel(self) -> None:
+        """End the child and free what it holds, whether it has started or not; idempotent."""
+        if self._made is not None:
+            self._made.close()
+        else:
+            self._clean_up()
+
+
+def start(
+    model: str,
+    *,
+    faults: Sequence[FaultSpec] = (),
+    seed: int = 0,
+    camera: bool = True,
+    record_dir=None,
+    priority: tuple[int, int] = (0, 0),
+    world: str = "pen",
+    fov: float | None = None,
+) -> Starting:
+    """Start a fake Create in a child process on a pseudo-terminal, and return at once: the
+    child's start (a second or more: it imports JAX and builds its world) runs beside whatever
+    the caller does next, and `Starting.wait()` gives the handle once it streams.
+
     The child is a fresh interpreter (`python -m curio.robot.fake`, not a fork of a process
     that may hold JAX's threads, and not `multiprocessing`'s spawn, which re-imports the
     caller's main module), so any script may call this. It ends when `close` is called or
@@ -401,17 +481,19 @@ def spawn(
     }
     env = _child_env(os.environ)
 
-    def clean_up():
+    cleaned = []
+
+    def clean_up():  # idempotent: `Starting.cancel` may follow a failed `wait`
+        if cleaned:
+            return
+        cleaned.append(True)
         with contextlib.suppress(Exception):
             process.kill()
             process.wait(2.0)
         shm.close()
-        shm.unlink()
+        with contextlib.suppress(FileNotFoundError):
+            shm.unlink()
         shutil.rmtree(tmpdir, ignore_errors=True)
-
-    def fail(message):
-        clean_up()
-        raise RuntimeError(message)
 
     try:
         process = subprocess.Popen(
@@ -424,26 +506,20 @@ def spawn(
     finally:
         os.close(write_fd)
     records = _Records(read_fd)
-    try:
-        started = records.ready.wait(READY_TIMEOUT_S)
-    except KeyboardInterrupt:  # Ctrl-C or SIGTERM while it starts: nothing of it is left
-        clean_up()
-        raise
-    if not started:
-        fail(f"the fake Create did not start in {READY_TIMEOUT_S:.0f} s")
-    if records.t0 is None:
-        process.wait(5.0)
-        fail(f"the fake Create failed to start (exit {process.returncode}):\n{records.error or ''}")
-    return FakeHandle(
-        process,
-        records,
-        port=port,
-        model=oi_model.name,
-        shm=shm,
-        shape=shape,
-        tmpdir=tmpdir,
-        record_dir=record_dir,
-    )
+
+    def handle():  # once it streams: the handle reads the child's start time and priority
+        return FakeHandle(
+            process,
+            records,
+            port=port,
+            model=oi_model.name,
+            shm=shm,
+            shape=shape,
+            tmpdir=tmpdir,
+            record_dir=record_dir,
+        )
+
+    return Starting(process, records, clean_up, handle, tmpdir=tmpdir, shm_name=shm.name)
 
 
 def _child_env(environ) -> dict[str, str]:

@@ -416,29 +416,14 @@ def _run_prepared(
 
     (out / "config.toml").write_text(config_text)
 
-    import jax
-    import numpy as np
-
-    from curio import log
-    from curio.agents.checkpoint import Checkpointer
-    from curio.agents.surprise import SIGNALS, SurpriseAgent
     from curio.robot import oi
-    from curio.robot.camera import Camera
-    from curio.robot.driver import DriverLink
-    from curio.robot.loop import SAFETY_HOLDS, Loop, make_step
-    from curio.robot.view import View
 
     rooms = agent_name == "rooms"
-    if teleop or rooms:
-        from curio.agents import keyboard
-    if teleop:
-        from curio.robot import teleop as teleop_shell
-
     rc = config.robot
     the_model = oi.MODELS[model]
     stream_ids = tuple(the_model.stream_ids)
     oi.check_stream_budget(stream_ids, the_model.baud)
-    handle = cam = link = learning = None
+    starting = handle = cam = link = learning = None
     loop = None
     plan = []
     code = 0
@@ -450,7 +435,9 @@ def _run_prepared(
             # (the fake's own schedule would count from its start, before the agent compiles)
             if faults:
                 plan = plan_rounds(faults, duration or 60.0, rc.seed)
-            handle = fake.spawn(
+            # its child starts (imports JAX, builds its world: seconds) while this process
+            # imports what it runs; waited for below
+            starting = fake.start(
                 model,
                 faults=(),
                 seed=rc.seed,
@@ -462,6 +449,25 @@ def _run_prepared(
                 world="rooms" if rooms else "pen",
                 fov=fake_fov,
             )
+
+        import jax
+        import numpy as np
+
+        from curio import log
+        from curio.agents.checkpoint import Checkpointer
+        from curio.agents.surprise import SIGNALS, SurpriseAgent
+        from curio.robot.camera import Camera
+        from curio.robot.driver import DriverLink
+        from curio.robot.loop import SAFETY_HOLDS, Loop, make_step
+        from curio.robot.view import View
+
+        if teleop or rooms:
+            from curio.agents import keyboard
+        if teleop:
+            from curio.robot import teleop as teleop_shell
+
+        if starting is not None:
+            handle = starting.wait()
             port = handle.port
         start_signals.check()
         size = (rc.image_height, rc.image_width)
@@ -694,6 +700,8 @@ def _run_prepared(
                 events, receipts = handle.events(), handle.drive_receipts()
             finally:
                 handle.close()
+        elif starting is not None:  # failed or interrupted before the fake streamed
+            starting.cancel()
         if plan:
             events = sorted(events + injector.events, key=lambda e: e["t_start"])
 

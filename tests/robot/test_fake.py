@@ -334,3 +334,29 @@ def test_the_child_compiles_into_the_callers_cache_and_keeps_one_it_was_given(tm
         assert "JAX_COMPILATION_CACHE_DIR" not in fake._child_env({})
     finally:
         jax.config.update("jax_compilation_cache_dir", given)
+
+
+def test_start_returns_before_the_child_streams_and_cancel_leaves_nothing(tmp_path):
+    """`start` returns while the child imports JAX (the caller works beside it); `wait` gives
+    the handle once it streams, the same one each time; `cancel` of a start that is not
+    wanted ends the child and removes its port directory and shared memory."""
+    from multiprocessing import shared_memory
+
+    starting = fake.start("create2", seed=1, camera=False)
+    assert starting.port is None and not starting._records.ready.is_set()  # still importing
+    handle = starting.wait()
+    try:
+        assert handle is starting.wait() and starting.port == handle.port
+        assert os.path.exists(handle.port)
+    finally:
+        starting.cancel()  # after it streamed: closes the handle
+    assert not os.path.exists(handle.port)
+
+    unwanted = fake.start("create2", seed=2, camera=False)
+    assert os.path.isdir(unwanted.tmpdir)
+    unwanted.cancel()
+    unwanted.cancel()  # idempotent
+    assert unwanted._process.poll() is not None  # ended
+    assert not os.path.exists(unwanted.tmpdir)
+    with pytest.raises(FileNotFoundError):
+        shared_memory.SharedMemory(name=unwanted.shm_name)
