@@ -3,6 +3,7 @@ Ctrl-C leaves nothing behind, a used --out is refused; and the command imports n
 
 from __future__ import annotations
 
+import os
 import pathlib
 import subprocess
 import sys
@@ -117,16 +118,26 @@ def test_ctrl_c_before_the_loop_runs_ends_with_one_line_and_leaves_nothing(
 ):
     from curio.robot import fake
 
-    def interrupted(*args, **kwargs):  # Ctrl-C while the fake starts (or the agent compiles)
+    started = []
+    start = fake.start
+
+    def interrupted(self):  # Ctrl-C while the fake's child starts (or the agent compiles)
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(fake, "spawn", interrupted)
+    def recorded(*args, **kwargs):
+        started.append(start(*args, **kwargs))
+        return started[-1]
+
+    monkeypatch.setattr(fake, "start", recorded)
+    monkeypatch.setattr(fake.Starting, "wait", interrupted)
     out = tmp_path / "run"
     code = curio_cli.main(["robot", "--port", "fake", "--out", str(out), "--quiet"])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 130 and err[-1] == "curio robot: interrupted; the wheels are stopped"
     assert not any("Traceback" in line for line in err)
     assert not any(out.iterdir())  # and a retry is not blocked
+    (child,) = started  # its child, started before the interrupt, is ended and its pty gone
+    assert child._process.poll() is not None and not os.path.exists(child.tmpdir)
 
 
 def test_a_used_out_directory_is_refused_and_kept(tmp_path, capsys):
