@@ -579,8 +579,12 @@ def _step(
     o_x = jnp.sum(old.ring[:, idx], axis=1)  # [S]
     o_xn = jnp.sum(old.ring[:, idx_next], axis=1)
     v0x, v0xn = _row_sums(old.v0, idx, idx_next)
-    ring_x = jnp.einsum("s,skgb->kgb", o_x, old.C)
-    ring_xn = jnp.einsum("s,skgb->kgb", o_xn, old.C[:, :2])  # w and e only
+    # one pass over the coefficients for both overlaps and their sum over the slots (whether
+    # they are finite), where three passes and a copy of half of them took a third of a step
+    # at 10⁵ GVFs (BENCHMARKS.md)
+    overlaps = jnp.stack([o_x, o_xn, jnp.ones_like(o_x)])
+    ring = jnp.einsum("os,skgb->okgb", overlaps, old.C)
+    ring_x, ring_xn, slot_sums = ring[0], ring[1], ring[2]
     cw, ce, ch, cd = old.c
     e0x, e0xn = v0x[_E], v0xn[_E]
     wx = v0x[_W] + cw * e0x + ring_x[_W]
@@ -603,9 +607,11 @@ def _step(
     eh = decay * fs.eh + rho * hx  # eₜᵀhₜ
     delta = cumulant + gamma_next * wxn - wx
 
-    coefficients = (jnp.sum(fs.c, axis=0) + fs.dd + fs.eh + fs.ee + fs.dexe + fs.mspbe) + jnp.sum(
-        fs.C, axis=(0, 1)
-    )
+    # the restarted slice's coefficients are zero now; where they were not finite before its
+    # restart, its materialised vectors are not finite either, and `_restart` flags it
+    restarted = (jnp.arange(G) == fs.t % G)[:, None]
+    c_sums = jnp.where(restarted, 0.0, jnp.sum(slot_sums, axis=0))
+    coefficients = (jnp.sum(fs.c, axis=0) + fs.dd + fs.eh + fs.ee + fs.dexe + fs.mspbe) + c_sums
     diverged, skipped, learn = engine.step_flags(
         fs.diverged, jnp.isfinite(coefficients), delta, rho, eh
     )
