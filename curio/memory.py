@@ -5,17 +5,18 @@ returns. glibc's malloc serves an allocation above its mmap threshold (at most 3
 fresh `mmap` and gives it back with `munmap` when freed; on XLA's worker threads, whose arenas
 cannot grow past 64 MiB, every larger buffer is mapped afresh, whatever the threshold. The next
 step's buffers are then new pages, each faulted in and zeroed by the kernel. A `FastHorde` step
-at 100,000 GVFs × 1,600 features has 171 MB of temporaries (and a 102 MB buffer besides), so a
-step spent about half its time in the kernel: 281 ms a step, 150 ms with the memory held
-(BENCHMARKS.md, "A hundred thousand GVFs and the kernel's page faults").
+at 100,000 GVFs × 1,600 features has some 170 MB of temporaries: a median of 157 ms a step,
+96 ms with the memory held, on a 2-core laptop (BENCHMARKS.md, "A hundred thousand GVFs: the
+kernel's page faults and one pass over the coefficients").
 
 `hold_freed_memory` sets three of malloc's parameters (`mallopt`) so that freed memory stays in
 the process and is reused: one arena for all threads (`M_ARENA_MAX` 1), no `mmap` for large
 blocks (`M_MMAP_MAX` 0: they come from the heap), and no trimming of the heap's top
 (`M_TRIM_THRESHOLD` at its largest). The process's resident memory then stays at its peak
 rather than falling after a large step, and threads share one arena's lock: worth it for
-steps whose temporaries are hundreds of megabytes, measured as no gain at 10,000 GVFs. So it is
-off unless asked for:
+steps whose temporaries are hundreds of megabytes; at 10,000 GVFs it gained nothing, and with
+an earlier fast horde it slowed such steps (one arena for all of XLA's threads). So it is off
+unless asked for:
 
 - `CURIO_HOLD_FREED_MEMORY=1` in the environment: `import curio` calls it, before JAX starts;
 - or call `hold_freed_memory()` before the first JAX computation (XLA's threads take their
