@@ -81,7 +81,9 @@ class FastGroupState(NamedTuple):
         contiguous rows (only w₀ and e₀ for xₜ₊₁), and a slice's four vectors are n
         contiguous chunks of 4·B numbers, rewritten in place by one update.
       c: the coefficients of e₀ in w, e, h and ⟨δe⟩, [4, G, B]; dd: of d₀ in ⟨δe⟩, [G, B].
-      C: the coefficients of the ring's slots in w, e, h and ⟨δe⟩, slot-major: [S, 4, G, B].
+      C: the coefficients of the ring's slots in w, e, h and ⟨δe⟩, four arrays [S, G, B] in
+        that order (not one: the update of each then reads only its own element and the new
+        trace's, so XLA writes all four in place without first copying them).
       ring: the ring's binary feature vectors, counts (a repeated index counts twice), [S, n].
       eh: eₜ₋₁ᵀhₜ; ee: ‖eₜ₋₁‖²; dexe: ⟨δe⟩ₜᵀeₜ₋₁; mspbe: ⟨δe⟩ₜᵀhₜ; each [G, B].
       surprise: SurpriseState, each [G, B]; weight: RUPEE's bias-correction weight, [G, B].
@@ -93,7 +95,7 @@ class FastGroupState(NamedTuple):
     v0: jax.Array
     c: jax.Array
     dd: jax.Array
-    C: jax.Array
+    C: tuple[jax.Array, jax.Array, jax.Array, jax.Array]
     ring: jax.Array
     eh: jax.Array
     ee: jax.Array
@@ -214,7 +216,7 @@ class FastHorde:
                     v0=zeros(n, G, 4, B),
                     c=zeros(4, G, B).at[_E].set(1.0),
                     dd=ones(G, B),
-                    C=zeros(S, 4, G, B),
+                    C=tuple(zeros(S, G, B) for _ in range(4)),
                     ring=zeros(S, n),
                     eh=zeros(G, B),
                     ee=zeros(G, B),
@@ -328,7 +330,7 @@ class FastHorde:
                 v0=jnp.where(v0_mask, jnp.zeros((), fs.v0.dtype), fs.v0),
                 c=jnp.where(mask[None], c_init, fs.c),
                 dd=clear(fs.dd, 1.0),
-                C=clear(fs.C),
+                C=tuple(clear(a) for a in fs.C),
                 eh=clear(fs.eh),
                 ee=clear(fs.ee),
                 dexe=clear(fs.dexe),
@@ -437,7 +439,7 @@ def _apply(v0, c, dd, pending):
 
 def _materialize_all(fs: FastGroupState):
     """Every slice's w, h, e and ⟨δe⟩ with its deferred updates applied, [n, 4, G, B]."""
-    pending = jnp.einsum("sn,skgb->nkgb", fs.ring, fs.C)
+    pending = jnp.einsum("sn,skgb->nkgb", fs.ring, jnp.stack(fs.C, axis=1))
     return _apply(jnp.moveaxis(fs.v0, 2, 1), fs.c, fs.dd, pending)
 
 
@@ -484,21 +486,23 @@ def _restart(fs: FastGroupState):
     """Apply slice g = t mod G's window to its vectors and start it afresh.
 
     The slice's window covers the steps t−G … t−1, whose features fill the whole ring; after
-    this its coefficients are zero, so the ring slots of step t−G can be overwritten. Its
-    scalars are recomputed exactly from the vectors (the recursions of `_step` carry them
-    between restarts).
+    this its coefficients are zero (`_step` zeros its ring coefficients C as it updates them),
+    so the ring slots of step t−G can be overwritten. Its scalars are recomputed exactly from
+    the vectors (the recursions of `_step` carry them between restarts).
 
     Returns:
-      (the state with slice g's coefficients reset and its exact scalars, but v0 as it was;
+      (the state with slice g's coefficients c, dd reset and its exact scalars, but v0 and C
+      as they were;
       g; slice g's new vectors, each [n, B], by their index in v0, for `_write` to put into v0
       once every read of v0 in the step is done, so that XLA updates it in place).
     """
     G = fs.v0.shape[1]
     g = fs.t % G
     c = _dyn(fs.c, g, 1)  # [4, B]
-    S, _, B = fs.C.shape[0], fs.C.shape[1], fs.C.shape[3]
+    S, B = fs.C[0].shape[0], fs.C[0].shape[2]
     v0 = _dyn(fs.v0, g, 1)  # [n, 4, B]
-    pending = (fs.ring.T @ _dyn(fs.C, g, 2).reshape(S, 4 * B)).reshape(-1, 4, B)  # [n, 4, B]
+    C_g = jnp.stack([_dyn(a, g, 1) for a in fs.C], axis=1)  # [S, 4, B]
+    pending = (fs.ring.T @ C_g.reshape(S, 4 * B)).reshape(-1, 4, B)  # [n, 4, B]
     e0 = v0[:, _E]
     # each vector on its own (XLA's CPU fusion of them stacked is several times slower)
     w = v0[:, _W] + c[None, _W] * e0 + pending[:, _W]
@@ -523,7 +527,6 @@ def _restart(fs: FastGroupState):
     restarted = fs._replace(
         c=_set(fs.c, c_new, g, 1),
         dd=_set(fs.dd, jnp.ones_like(c[0]), g, 0),
-        C=_set(fs.C, jnp.zeros_like(_dyn(fs.C, g, 2)), g, 2),
         eh=_set(fs.eh, eh, g, 0),
         ee=_set(fs.ee, ee, g, 0),
         dexe=_set(fs.dexe, dexe, g, 0),
@@ -583,7 +586,7 @@ def _step(
     # they are finite), where three passes and a copy of half of them took a third of a step
     # at 10⁵ GVFs (BENCHMARKS.md)
     overlaps = jnp.stack([o_x, o_xn, jnp.ones_like(o_x)])
-    ring = jnp.einsum("os,skgb->okgb", overlaps, old.C)
+    ring = jnp.stack([jnp.einsum("os,sgb->ogb", overlaps, a) for a in old.C], axis=1)
     ring_x, ring_xn, slot_sums = ring[0], ring[1], ring[2]
     cw, ce, ch, cd = old.c
     e0x, e0xn = v0x[_E], v0xn[_E]
@@ -620,9 +623,13 @@ def _step(
     # the trace: eₜ = dₑ·eₜ₋₁ + ρₑ·xₜ (cut when skipped, frozen when diverged)
     d_e = jnp.where(learn, decay, jnp.where(skipped, zero, 1.0))
     r_e = jnp.where(learn, rho, zero)
-    Cw, Ce, Ch, Cd = (fs.C[:, k] for k in range(4))
+    # slice g's ring coefficients start afresh (zero) with this step, in the same pass over each
+    # of the four as the step's update; the slots' terms as selects, so the pass is elementwise
+    # and XLA writes each array in place
+    Cw, Ce, Ch, Cd = (jnp.where(restarted[None], 0.0, a) for a in fs.C)
+    slots = jnp.arange(Ce.shape[0])[:, None, None]
     ce = d_e * ce
-    Ce = (d_e[None] * Ce).at[slot].add(r_e)
+    Ce = d_e[None] * Ce + jnp.where(slots == slot, r_e[None], 0.0)
     ee = d_e * d_e * fs.ee + 2 * d_e * r_e * ex + r_e * r_e * xx
     ex_new = d_e * ex + r_e * xx  # eₜᵀxₜ
     exn_new = d_e * exn + r_e * x_xn  # eₜᵀxₜ₊₁
@@ -634,9 +641,9 @@ def _step(
     a_h = jnp.where(learn, p.beta * delta, zero)
     b_h = jnp.where(learn, -p.beta * hx, zero)
     cw = cw + a_w * ce
-    Cw = (Cw + a_w[None] * Ce).at[slot + 1].add(b_w)
+    Cw = Cw + a_w[None] * Ce + jnp.where(slots == slot + 1, b_w[None], 0.0)
     ch = ch + a_h * ce
-    Ch = (Ch + a_h[None] * Ce).at[slot].add(b_h)
+    Ch = Ch + a_h[None] * Ce + jnp.where(slots == slot, b_h[None], 0.0)
 
     # RUPEE's ⟨δe⟩ ← (1 − r)⟨δe⟩ + rδ·eₜ with its bias-corrected rate (progress.update)
     weight, rate = engine.progress_rate(fs.weight, learn, decay=spec.progress_decay)
@@ -659,7 +666,7 @@ def _step(
     new = fs._replace(
         c=jnp.stack([cw, ce, ch, cd]),
         dd=dd,
-        C=jnp.stack([Cw, Ce, Ch, Cd], axis=1),
+        C=(Cw, Ce, Ch, Cd),
         ring=ring,
         eh=eh_next,
         ee=ee,
