@@ -5,9 +5,9 @@ returns. glibc's malloc serves an allocation above its mmap threshold (at most 3
 fresh `mmap` and gives it back with `munmap` when freed; on XLA's worker threads, whose arenas
 cannot grow past 64 MiB, every larger buffer is mapped afresh, whatever the threshold. The next
 step's buffers are then new pages, each faulted in and zeroed by the kernel. A `FastHorde` step
-at 100,000 GVFs × 1,600 features has some 170 MB of temporaries: a median of 157 ms a step,
-96 ms with the memory held, on a 2-core laptop (BENCHMARKS.md, "A hundred thousand GVFs: the
-kernel's page faults and one pass over the coefficients").
+at 100,000 GVFs × 1,600 features has some 170 MB of temporaries: 139 ms a step, 60 ms with the
+memory held, on a 2-core laptop (BENCHMARKS.md, "The ring coefficients as four arrays, and the
+sweep again").
 
 `hold_freed_memory` sets three of malloc's parameters (`mallopt`) so that freed memory stays in
 the process and is reused: one arena for all threads (`M_ARENA_MAX` 1), no `mmap` for large
