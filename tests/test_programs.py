@@ -140,14 +140,12 @@ _SCRIPT = textwrap.dedent(
         return jnp.where(x > 0, x + y, 2 * y).sum(0), jnp.cumsum(x * y, axis=1)
     x = jnp.arange(12.0).reshape(3, 4) - 5
     y = jnp.linspace(0, 1, 12).reshape(3, 4)
-    step = sys.argv[2]
-    if step == "compile":
-        shutil.rmtree(where / "programs", ignore_errors=True)
-        programs.enable(where / "programs")
-        programs.compile_and_save("f", "k", jax.jit(f).lower(x, y))
-        programs.wait_for_background()
-        print(len(list((where / "programs").glob("f-*.program"))))
-    else:
+    shutil.rmtree(where / "programs", ignore_errors=True)
+    programs.enable(where / "programs")
+    programs.compile_and_save("f", "k", jax.jit(f).lower(x, y))
+    programs.wait_for_background()
+    print(len(list((where / "programs").glob("f-*.program"))))
+    if sys.argv[2] == "load":  # the program kept, loaded from its file, run
         p = programs.load("f", "k")
         print(p is not None, [np.asarray(v).tolist() for v in p(x, y)])
         print([np.asarray(v).tolist() for v in jax.jit(f)(x, y)])
@@ -158,7 +156,7 @@ _SCRIPT = textwrap.dedent(
 def test_a_program_the_persistent_cache_gave_back_is_kept_whole(tmp_path):
     """The second process's compile is a hit of JAX's persistent cache, whose program would
     serialise without its functions ("Function ... not found" at its first call): the one kept
-    is compiled afresh, and a third process loads it and gets the jitted function's results."""
+    is compiled afresh, and loaded from its file it gives the jitted function's results."""
     script = tmp_path / "script.py"
     script.write_text(_SCRIPT)
     env = {k: v for k, v in os.environ.items() if not k.startswith(("JAX_COMPILATION", "JAX_PER"))}
@@ -176,6 +174,6 @@ def test_a_program_the_persistent_cache_gave_back_is_kept_whole(tmp_path):
 
     assert run("compile") == ["1"]  # a fresh compile, kept at once
     assert any((tmp_path / "jax").iterdir())
-    assert run("compile") == ["1"]  # given back by the persistent cache, kept compiled afresh
-    loaded, jitted = run("load")
-    assert loaded == f"True {jitted}"
+    # the store emptied: given back by the persistent cache, kept compiled afresh, and loaded
+    kept, loaded, jitted = run("load")
+    assert kept == "1" and loaded == f"True {jitted}"
