@@ -1,6 +1,8 @@
 """A fake iRobot Create that speaks the Open Interface byte for byte on a pseudo-terminal.
 
-`spawn(model)` starts it in a child process: the child opens a pty (raw mode), reads OI commands
+`spawn(model)` starts it in a child process and returns once it streams (`start(model)` returns
+at once, so the caller works while the child imports JAX; its `wait()` gives the handle): the
+child opens a pty (raw mode), reads OI commands
 byte for byte (each opcode with its number of data bytes; unknown opcodes are ignored, as a
 Create ignores them), keeps the OI's mode (off → Start → passive; Safe; Full; a wheel drop or a
 cliff in Safe stops the wheels and drops to passive; Stop 173 closes the OI on a Create 2), and
