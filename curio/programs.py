@@ -290,12 +290,14 @@ def _prune(where: pathlib.Path) -> None:
             old.unlink(missing_ok=True)
 
 
-def compile_and_save(name: str, key: str, lowered):
+def compile_and_save(name: str, key: str, lowered, *, background: bool = True):
     """Compile `lowered` (a `jax.stages.Lowered`) and keep the program under `name` and `key`
     where the store is on. Returns the compiled program.
 
-    Where JAX's persistent cache gave the program back (see the module docstring), a thread
-    compiles it afresh and saves that; `wait_for_background` joins such threads."""
+    Where JAX's persistent cache gave the program back (see the module docstring), it is
+    compiled afresh and that is saved: on a thread (`wait_for_background` joins such threads),
+    or here with `background=False`, for a process that must not compile beside its work once
+    it has started (the fake Create's child, at real-time priority)."""
     path = _path(name, key)
     if path is None:
         return lowered.compile()
@@ -314,6 +316,9 @@ def compile_and_save(name: str, key: str, lowered):
         if fresh:
             _save(path, key, rebuilt)
 
+    if not background:
+        again()
+        return program
     thread = threading.Thread(target=again, name=f"curio-program-{name}", daemon=True)
     _background.append(thread)
     thread.start()
@@ -328,7 +333,7 @@ def wait_for_background(timeout: float | None = None) -> None:
             _background.remove(thread)
 
 
-def load_or_compile(name: str, key: str, lower: Callable[[], Any]):
+def load_or_compile(name: str, key: str, lower: Callable[[], Any], *, background: bool = True):
     """The program kept under `name` and `key`, else `lower()` (a `jax.stages.Lowered`, called
     only when needed) compiled and kept. With the store off: `lower().compile()`.
 
@@ -338,8 +343,9 @@ def load_or_compile(name: str, key: str, lower: Callable[[], Any]):
         and the platform (a config's repr, shapes, static arguments): two programs that may
         differ must not share a key.
       lower: makes the `Lowered` program, e.g. `lambda: jax.jit(f).lower(x)`.
+      background: as `compile_and_save`'s.
     """
     program = load(name, key)
     if program is not None:
         return program
-    return compile_and_save(name, key, lower())
+    return compile_and_save(name, key, lower(), background=background)

@@ -616,9 +616,32 @@ class _Fake:
             return state.pipeline_state, obs
 
         walls = jax.tree.map(lambda a: jnp.asarray(a, jnp.float32), env.layout.walls)
-        self._physics = jax.jit(physics)
-        self._render = jax.jit(lambda pose: cam.render(env.camera, pose, walls))
-        self.ps = jax.jit(env.reset)(jax.random.key(config["seed"])).pipeline_state
+
+        def render(pose):
+            return cam.render(env.camera, pose, walls)
+
+        key = jax.random.key(config["seed"])
+        where = os.environ.get(child.PROGRAMS_DIR)
+        if where:  # the caller keeps whole programs: a second start neither traces nor lowers
+            from curio import programs
+
+            programs.enable(where)
+            # what the three programs are built from besides curio's code (the seed is an input);
+            # any compile for the store is done here, before the child streams: once it does, it
+            # runs at real-time priority, beside the agent
+            text = repr((config["model"], config.get("world"), config.get("fov"), PERIOD_S))
+
+            def kept(name, lower):
+                return programs.load_or_compile(name, text, lower, background=False)
+
+            self.ps = kept("fake-reset", lambda: jax.jit(env.reset).lower(key))(key).pipeline_state
+            zeros = jnp.zeros(2, jnp.float32)
+            self._physics = kept("fake-physics", lambda: jax.jit(physics).lower(self.ps, zeros))
+            self._render = kept("fake-render", lambda: jax.jit(render).lower(self.ps.pose))
+        else:
+            self._physics = jax.jit(physics)
+            self._render = jax.jit(render)
+            self.ps = jax.jit(env.reset)(key).pipeline_state
         # compile both before the first frame
         jax.block_until_ready(self._physics(self.ps, jnp.zeros(2, jnp.float32)))
         jax.block_until_ready(self._render(self.ps.pose))

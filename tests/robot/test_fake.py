@@ -360,3 +360,33 @@ def test_start_returns_before_the_child_streams_and_cancel_leaves_nothing(tmp_pa
     assert not os.path.exists(unwanted.tmpdir)
     with pytest.raises(FileNotFoundError):
         shared_memory.SharedMemory(name=unwanted.shm_name)
+
+
+def test_the_child_keeps_its_world_programs_whole_where_the_caller_keeps_them(
+    tmp_path, monkeypatch
+):
+    """With the caller's store of whole programs (`curio.programs`, passed as
+    CURIO_PROGRAMS_DIR), the first child keeps its reset, physics and render programs and the
+    next loads them (a load marks the file used) and streams as the first did."""
+    from curio.robot import child
+
+    store = tmp_path / "programs"
+    monkeypatch.setenv(child.PROGRAMS_DIR, str(store))
+    # a persistent cache of their own: a program the session's cache gave back would be kept
+    # only by a background compile that a child closed at once may not finish
+    monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", str(tmp_path / "jax"))
+    with fake.spawn("create2", seed=4, camera=False) as first:
+        assert os.path.exists(first.port)
+    kept = sorted(store.glob("fake-*.program"))
+    assert [p.name.split("-")[1] for p in kept] == ["physics", "render", "reset"]
+    for path in kept:
+        os.utime(path, (0, 0))
+    with fake.spawn("create2", seed=5, camera=False) as second:
+        p = Port(second.port)
+        try:
+            p.reset()
+            p.write(oi.stream(IDS))
+            assert p.read(0.2)  # it streams
+        finally:
+            p.close()
+    assert all(path.stat().st_mtime > 0 for path in kept)  # loaded, not compiled again
