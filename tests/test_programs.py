@@ -142,10 +142,13 @@ _SCRIPT = textwrap.dedent(
     y = jnp.linspace(0, 1, 12).reshape(3, 4)
     shutil.rmtree(where / "programs", ignore_errors=True)
     programs.enable(where / "programs")
-    programs.compile_and_save("f", "k", jax.jit(f).lower(x, y))
-    programs.wait_for_background()
+    # "inplace": compiled afresh here, not on a thread (no wait)
+    background = sys.argv[2] != "inplace"
+    programs.compile_and_save("f", "k", jax.jit(f).lower(x, y), background=background)
+    if background:
+        programs.wait_for_background()
     print(len(list((where / "programs").glob("f-*.program"))))
-    if sys.argv[2] == "load":  # the program kept, loaded from its file, run
+    if sys.argv[2] != "compile":  # the program kept, loaded from its file, run
         p = programs.load("f", "k")
         print(p is not None, [np.asarray(v).tolist() for v in p(x, y)])
         print([np.asarray(v).tolist() for v in jax.jit(f)(x, y)])
@@ -176,4 +179,6 @@ def test_a_program_the_persistent_cache_gave_back_is_kept_whole(tmp_path):
     assert any((tmp_path / "jax").iterdir())
     # the store emptied: given back by the persistent cache, kept compiled afresh, and loaded
     kept, loaded, jitted = run("load")
+    assert kept == "1" and loaded == f"True {jitted}"
+    kept, loaded, jitted = run("inplace")  # the same, compiled afresh in place
     assert kept == "1" and loaded == f"True {jitted}"
