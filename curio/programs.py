@@ -24,10 +24,17 @@ Two details of XLA's CPU executables decide how a program is saved:
 - only a program XLA has just compiled is saved, before it first runs: one that JAX's
   persistent cache gave back serialises without all of its compiled functions (it loads, then
   fails at its first call), and one that has run may not serialise at all;
-- so where the persistent cache gave the program back, it is compiled again on a background
-  thread under a persistent-cache key of its own (JAX's `cache_key.custom_hook`, answered on
-  that thread only), and that program is saved: the next start loads it from here. The
-  persistent cache keeps that second entry too (one per program a start had to save again).
+- so where the persistent cache gave the program back, it is compiled again under a
+  persistent-cache key of its own (JAX's `cache_key.custom_hook`, answered on that thread
+  only), on a background thread or, with `background=False`, at once, and that program is
+  saved: the next start loads it from here. The persistent cache keeps that second entry too
+  (one per program a start had to save again).
+
+A key that leaves out something the function depends on would give back a program built for
+something else: callers put into it everything their traced function reads besides curio's
+code (curio's own callers: `make demo`'s experiment, keyed by its config and seeds, and the
+fake Create's child, by its model, world, field of view and frame period; the child finds the
+store through `CURIO_PROGRAMS_DIR`, which `curio.robot.child.with_compile_cache` sets).
 
 Files are `NAME-DIGEST.program` (a pickle, written whole or not at all); at most
 `MAX_PROGRAMS` are kept, the least recently used removed first. A file that does not load is
