@@ -333,31 +333,12 @@ class FakeHandle:
         shutil.rmtree(self._tmpdir, ignore_errors=True)
 
 
-def spawn(
-    model: str,
-    *,
-    faults: Sequence[FaultSpec] = (),
-    seed: int = 0,
-    camera: bool = True,
-    record_dir=None,
-    priority: tuple[int, int] = (0, 0),
-    world: str = "pen",
-    fov: float | None = None,
-) -> FakeHandle:
+def spawn(model: str, **options) -> FakeHandle:
     """Start a fake Create in a child process on a pseudo-terminal; returns once it streams.
 
-    The same as `start(...).wait()`; see `start` for the arguments.
+    The same as `start(model, **options).wait()`; see `start` for the options.
     """
-    return start(
-        model,
-        faults=faults,
-        seed=seed,
-        camera=camera,
-        record_dir=record_dir,
-        priority=priority,
-        world=world,
-        fov=fov,
-    ).wait()
+    return start(model, **options).wait()
 
 
 class Starting:
