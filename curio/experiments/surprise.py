@@ -341,12 +341,6 @@ def run(
     bounds = [*range(0, rc.total, rc.chunk_steps), rc.total]
     chunks = list(itertools.pairwise(bounds))
     _, _, init_all, chunk_all, truth_all = _make(config)
-    # the programs kept whole, loaded on a thread while the keys are drawn and the checkpoints
-    # read (a fresh run's first chunk is a whole one). Not before `_make`: unpickling them
-    # imports the modules of the world's and the agent's types, which that thread must not
-    # import while this one does
-    key, first_steps = f"{config!r} seeds={seeds}", chunks[0][1] - chunks[0][0]
-    kept = _on_thread(lambda: _load(key, first_steps), "curio-load-programs")
     base = jax.random.key(rc.seed)
     keys = jax.vmap(lambda s: jax.random.fold_in(base, s))(jnp.arange(2, seeds + 2))
     keys = jnp.stack([keys, keys], axis=1)  # the control run shares its seed's key
@@ -371,18 +365,10 @@ def run(
         # the chunk program for the length of the first chunk to run (all but a shorter last)
         steps = chunks[first][1] - chunks[first][0] if first < len(chunks) else None
         with bar.chunk():  # the bar's first: it compiles the programs
-            init, chunk = kept()
-            bar.loaded_whole((init is not None) + (chunk is not None and steps == first_steps))
-            carry, compiled, worlds_info = _compile(
-                init_all,
-                chunk_all,
-                keys,
-                control,
-                steps,
-                key,
-                init=init,
-                chunk=chunk if steps == first_steps else None,
+            carry, compiled, worlds_info, whole = _compile(
+                init_all, chunk_all, keys, control, steps, f"{config!r} seeds={seeds}"
             )
+            bar.loaded_whole(whole)
         # the truth's roll-outs compile beside the chunks after the first (which comes as soon
         # as it can); the first chunks do not sample the truth
         truth = _Ahead(truth_all, worlds_info)
@@ -430,30 +416,24 @@ def run(
     return metrics
 
 
-def _load(key: str, steps: int):
-    """The initialisation and the chunk program of `steps` steps, each as `curio.programs`
-    keeps it or None."""
-    init = programs.load("surprise-init", f"{key} init")
-    return init, programs.load("surprise-chunk", f"{key} chunk of {steps} steps")
-
-
-def _compile(
-    init_all, chunk_all, keys, control, steps: int | None, key: str, *, init=None, chunk=None
-):
-    """The runs' first carry, and the chunk program of `steps` steps compiled for it (None:
-    no chunk to run, and no chunk program), with the shapes of a chunk's world states.
+def _compile(init_all, chunk_all, keys, control, steps: int | None, key: str):
+    """The runs' first carry, the chunk program of `steps` steps compiled for it (None: no
+    chunk to run, and no chunk program), the shapes of a chunk's world states, and how many
+    of the two programs came whole.
 
     Both programs come whole from `curio.programs` where the `curio` command keeps them (`key`:
-    the config and the seeds, which with curio's code decide both; `init` and `chunk`: those
-    already loaded): a warm start then neither traces nor lowers them. Otherwise they compile
-    at once, the initialisation's on a thread of its own: XLA's compile releases the
+    the config and the seeds, which with curio's code decide both), loaded at once, the
+    initialisation's on a thread: a warm start then neither traces nor lowers them. Otherwise
+    they compile at once, the initialisation's on a thread of its own: XLA's compile releases the
     interpreter lock, and each is traced only once (the chunk's from the initialisation's
     output shapes). One after the other, a first run (an empty compilation cache) spent 3.9 s
     on the initialisation and 4.8 s on the chunk before its first chunk ran.
     """
     init_key, chunk_key = f"{key} init", f"{key} chunk of {steps} steps"
-    if chunk is None and steps is not None:
-        chunk = programs.load("surprise-chunk", chunk_key)
+    loading = _on_thread(lambda: programs.load("surprise-init", init_key), "curio-load-init")
+    chunk = programs.load("surprise-chunk", chunk_key) if steps is not None else None
+    init = loading()
+    whole = (init is not None) + (chunk is not None)
     if init is None:
         lowered = init_all.lower(keys)
         wait = _on_thread(
@@ -474,7 +454,7 @@ def _compile(
             wait()  # joined; the chunk's error is the one raised
         raise
     worlds = None if chunk is None else chunk.out_info[1][1]
-    return wait()(keys), chunk, worlds
+    return wait()(keys), chunk, worlds, whole
 
 
 def _on_thread(fn, name: str):
