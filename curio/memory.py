@@ -34,11 +34,18 @@ import ctypes
 import ctypes.util
 import sys
 
-__all__ = ["hold_freed_memory"]
+__all__ = ["held", "hold_freed_memory"]
 
 # mallopt's parameters, from glibc's <malloc.h>
 _M_TRIM_THRESHOLD, _M_MMAP_MAX, _M_ARENA_MAX = -1, -4, -8
 _SETTINGS = ((_M_ARENA_MAX, 1), (_M_MMAP_MAX, 0), (_M_TRIM_THRESHOLD, 2**31 - 1))
+_held = False
+
+
+def held() -> bool:
+    """Whether `hold_freed_memory` took its settings in this process (by a call, or
+    CURIO_HOLD_FREED_MEMORY=1 at `import curio`)."""
+    return _held
 
 
 def _jax_started() -> bool:
@@ -74,4 +81,6 @@ def hold_freed_memory() -> bool:
     if not hasattr(libc, "gnu_get_libc_version"):
         return False  # musl and others have a mallopt that ignores these parameters
     mallopt.argtypes, mallopt.restype = (ctypes.c_int, ctypes.c_int), ctypes.c_int
-    return all(mallopt(param, value) == 1 for param, value in _SETTINGS)
+    global _held
+    _held = all(mallopt(param, value) == 1 for param, value in _SETTINGS)
+    return _held

@@ -86,7 +86,7 @@ _log = logging.getLogger(__name__)
 _directory: pathlib.Path | None = None
 _lock = threading.Lock()
 _fingerprint: str | None = None
-_listening = False
+_hooked: bool | None = None  # None until `_listen` first runs
 _local = threading.local()  # persistent-cache hits seen on this thread
 _background: list[threading.Thread] = []
 
@@ -216,10 +216,10 @@ def load(name: str, key: str):
 def _listen() -> bool:
     """Count the persistent cache's hits per thread, and give a thread's compiles a key of
     their own while `_local.tag` is set. False where this JAX has no key hook to answer."""
-    global _listening
+    global _hooked
     with _lock:
-        if _listening:
-            return _listening == "hooked"
+        if _hooked is not None:
+            return _hooked
         import jax
 
         def count(event: str, **kwargs) -> None:
@@ -227,7 +227,7 @@ def _listen() -> bool:
                 _local.hits = getattr(_local, "hits", 0) + 1
 
         jax.monitoring.register_event_listener(count)
-        _listening = "listening"
+        _hooked = False
         try:
             from jax._src import cache_key
         except ImportError:
@@ -241,7 +241,7 @@ def _listen() -> bool:
             return previous() if tag is None else f"{previous()}curio-program:{tag}"
 
         cache_key.custom_hook = hook
-        _listening = "hooked"
+        _hooked = True
         return True
 
 

@@ -332,17 +332,14 @@ def main(argv=None) -> int:
     if args.window is not None and args.window < 1:
         parser.error("--window must be at least 1")
     globals()["WINDOW"] = args.window
-    held = False
-    if args.hold_memory:
-        from curio.memory import hold_freed_memory
+    from curio import memory
 
-        held = hold_freed_memory()
-        if not held:
-            parser.error("--hold-memory: this C library has no glibc mallopt")
+    if args.hold_memory and not memory.held() and not memory.hold_freed_memory():
+        parser.error("--hold-memory: this C library has no glibc mallopt")
     command = "python " + " ".join([os.path.relpath(sys.argv[0]), *sys.argv[1:]])
     print(f"machine: {machine()}")
     print(f"command: {command}")
-    if held or os.environ.get("CURIO_HOLD_FREED_MEMORY", "0") not in ("", "0"):
+    if memory.held():
         print("malloc: freed memory held for reuse (curio.memory.hold_freed_memory)")
     bandwidth = measure_bandwidth() if "fast_horde" in methods else None
     if bandwidth:
