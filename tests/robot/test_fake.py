@@ -385,8 +385,7 @@ def test_the_child_keeps_its_world_programs_whole_where_the_caller_keeps_them(
         p = Port(second.port)
         try:
             p.reset()
-            p.write(oi.stream(IDS))
-            assert p.read(0.2)  # it streams
+            assert len(p.frames_until(3)) >= 3  # it streams
         finally:
             p.close()
     assert all(path.stat().st_mtime > 0 for path in kept)  # loaded, not compiled again

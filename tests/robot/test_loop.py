@@ -354,7 +354,9 @@ def test_repeated_overruns_stop_the_wheels(tmp_path):
         return out
 
     loop, _link, _rec, _calls = make_loop(tmp_path, step=slow, overrun_limit=3)
-    summary = loop.run(duration=0.5, install_signals=False)
+    # 1 s: on a loaded machine a 0.5 s run logged 12 cycles, all six after the stop still
+    # overrunning, and ended before the cycles came back on time
+    summary = loop.run(duration=1.0, install_signals=False)
     assert summary.overruns >= 3
     assert "overrun" in [r for _, r in summary.stops]
     stopped = log.read(tmp_path / "log").records["stopped"]
