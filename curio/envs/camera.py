@@ -170,7 +170,8 @@ def cast(origin, angles, walls: WallSet) -> Hit:
         t = (w × e) / (d × e),    s = (w × d) / (d × e).
 
     A ray exactly parallel to a segment (d × e = 0) misses it, and hits at t ≤ 1e-9 are ignored.
-    Each ray keeps the segment of least t (the lowest index on a tie), and u = s·|e|.
+    Each ray keeps the segment of least t, compared as 1/t = (d × e)·(1/(w × e)) (the lowest
+    index on a tie), and u = s·|e|; t and s of the segment kept are the divisions above.
 
     Args:
       origin: the rays' common start (x, y), metres, [2].
@@ -182,8 +183,8 @@ def cast(origin, angles, walls: WallSet) -> Hit:
       are float64 and x64 is enabled).
 
     Note:
-      All R × K pairs are tested, the K walls unrolled into the program: fine for tens of
-      walls, not for thousands.
+      All R × K pairs are tested, in a loop over the K walls: fine for tens of walls, not for
+      thousands.
     """
     _check_shape("origin", origin, (2,), "(x, y)")
     if np.ndim(angles) != 1:
@@ -191,69 +192,72 @@ def cast(origin, angles, walls: WallSet) -> Hit:
     _check_walls(walls)
     dtype = jnp.promote_types(jnp.result_type(origin, angles, walls.segments), jnp.float32)
     angles = jnp.asarray(angles, dtype)
-    return _cast(
+    hit, _ = _cast(
         jnp.asarray(origin, dtype),
         jnp.cos(angles),
         jnp.sin(angles),
         jnp.asarray(walls.segments, dtype),
     )
+    return hit
 
 
-def _cast(origin, dx, dy, segments) -> Hit:
-    """`cast` with the directions (dx, dy), each [R], given as unit vectors."""
+def _cast(origin, dx, dy, segments, table=None) -> tuple[Hit, jax.Array]:
+    """`cast` with the directions (dx, dy), each [R], given as unit vectors.
+
+    `table` [K, 4 + C] is the segments with C more numbers a wall (default: the segments); its
+    row for each ray's wall (row 0 where none is hit) comes back beside the hit, [R, 4 + C],
+    from the one gather the cast makes anyway.
+    """
     (num_rays,), num_walls = dx.shape, segments.shape[0]
+    table = segments if table is None else table
     if num_walls == 0:
-        return Hit(
+        hit = Hit(
             distance=jnp.full((num_rays,), jnp.inf, dx.dtype),
             wall=jnp.full((num_rays,), -1, jnp.int32),
             u=jnp.zeros((num_rays,), dx.dtype),
         )
+        return hit, jnp.zeros((num_rays, table.shape[1]), table.dtype)
 
     # One ray against one wall at a time, a loop over the K walls: each wall's test is
     # elementwise over the rays (and over the worlds under vmap), one loop XLA vectorises, where
     # a reduction over a [R, K] array is a scalar loop on a CPU; and the loop's results are made
     # once, where an unrolled chain would be fused into (and redone by) each of its consumers,
-    # a per-pixel loop among them. No wall's test divides: with the signs made so that d × e > 0,
-    # t = n/m and s = n_s/m are compared as fractions, the nearest hit is kept as its (n, n_s,
-    # m), and the one division per ray comes after the loop. A strict < in wall order keeps the
-    # lowest index on a tie.
-    def one_wall(k, best):
-        num_t, num_s, den, wall, length = best
-        x0, y0, x1, y1 = segments[k, 0], segments[k, 1], segments[k, 2], segments[k, 3]
+    # a per-pixel loop among them. With n = w × e (one number per wall) and m = d × e, t = n/m;
+    # the loop keeps the largest 1/t = m · (1/n), one multiply a ray (the division is the
+    # wall's), with s = (w × d)/m in [0, 1] tested as a fraction, and a strict > in wall order
+    # keeps the lowest index on a tie. It carries only that key and the wall: XLA's CPU backend
+    # makes each carried value in a fusion of its own that redoes the test, so t and s are
+    # computed once after the loop, for the wall found, by the textbook's divisions.
+    def terms(x0, y0, x1, y1):
         ex, ey = x1 - x0, y1 - y0
         wx, wy = x0 - origin[0], y0 - origin[1]
-        denom = dx * ey - dy * ex  # d × e, [R]
-        sign = jnp.where(denom < 0, -1.0, 1.0).astype(dx.dtype)
-        m = sign * denom  # |d × e|
-        n = sign * (wx * ey - wy * ex)  # t = n / m, t·(d × e) = w × e
-        n_s = sign * (wx * dy - wy * dx)  # s = n_s / m, s·(d × e) = w × d
-        valid = (m > 0) & (n > _MIN_T * m) & (n_s >= 0) & (n_s <= m)
-        nearer = valid & (n * den < num_t * m)  # n/m < num_t/den
-        return (
-            jnp.where(nearer, n, num_t),
-            jnp.where(nearer, n_s, num_s),
-            jnp.where(nearer, m, den),
-            jnp.where(nearer, k, wall),
-            jnp.where(nearer, jnp.sqrt(ex * ex + ey * ey), length),
-        )
+        # e, d × e [R], w × e, w × d [R]
+        return ex, ey, dx * ey - dy * ex, wx * ey - wy * ex, wx * dy - wy * dx
 
-    zero = jnp.zeros((num_rays,), dx.dtype)
-    no_hit = (zero + 1, zero, zero, jnp.full((num_rays,), -1, jnp.int32), zero)  # t = 1/0
+    def one_wall(k, best):
+        key, wall = best
+        _, _, m, n, n_s = terms(segments[k, 0], segments[k, 1], segments[k, 2], segments[k, 3])
+        inverse_t = m * (1 / n)  # 0 for a parallel ray; inf or nan for an origin on the line
+        on_segment = jnp.where(m > 0, (n_s >= 0) & (n_s <= m), (n_s <= 0) & (n_s >= m))
+        nearer = on_segment & (inverse_t < 1 / _MIN_T) & (inverse_t > key)  # 0 < t, t < t_best
+        return jnp.where(nearer, inverse_t, key), jnp.where(nearer, k, wall)
+
+    no_hit = (jnp.zeros((num_rays,), dx.dtype), jnp.full((num_rays,), -1, jnp.int32))  # 1/t = 0
     if num_rays == 1:  # one ray (the wall sensor) has one consumer: the walls unrolled inline
         best = no_hit
         for k in range(num_walls):
             best = one_wall(k, best)
-        num_t, num_s, den, wall, length = best
+        _, wall = best
     else:  # unrolled by 4 where that leaves ≥ 2 trips (one trip would be inlined)
         unroll = 4 if num_walls >= 8 else 1
-        num_t, num_s, den, wall, length = jax.lax.fori_loop(
-            0, num_walls, one_wall, no_hit, unroll=unroll
-        )
+        _, wall = jax.lax.fori_loop(0, num_walls, one_wall, no_hit, unroll=unroll)
     hit = wall >= 0
-    safe = jnp.where(hit, den, 1)
-    distance = jnp.where(hit, num_t / safe, jnp.inf)
-    u = jnp.where(hit, num_s / safe * length, 0)
-    return Hit(distance=distance, wall=wall, u=u)
+    found = table[jnp.maximum(wall, 0)]  # [R, 4 + C]
+    ex, ey, m, n, n_s = terms(found[:, 0], found[:, 1], found[:, 2], found[:, 3])
+    safe = jnp.where(hit, m, 1)
+    distance = jnp.where(hit, n / safe, jnp.inf)
+    u = jnp.where(hit, n_s / safe * jnp.sqrt(ex * ex + ey * ey), 0)
+    return Hit(distance=distance, wall=wall, u=u), found
 
 
 def render(camera: Camera, pose, walls: WallSet) -> jax.Array:
@@ -308,11 +312,17 @@ def render(camera: Camera, pose, walls: WallSet) -> jax.Array:
     offset = np.arctan((w / 2 - np.arange(w) - 0.5) / f)
     cos_off, sin_off = jnp.asarray(np.cos(offset), f32), jnp.asarray(np.sin(offset), f32)
     cos_h, sin_h = jnp.cos(pose[2]), jnp.sin(pose[2])
-    hit = _cast(
+    # each wall's colour and stripe period ride in the cast's one gather (a gather is a loop
+    # of its own on a CPU)
+    segments = jnp.asarray(walls.segments, f32)
+    colors, stripe = jnp.asarray(walls.colors, f32), jnp.asarray(walls.stripe, f32)
+    table = jnp.concatenate([segments, colors, stripe[:, None]], axis=1)  # [K, 8]
+    hit, found = _cast(
         pose[:2],
         cos_h * cos_off - sin_h * sin_off,  # cos(θ + offset)
         sin_h * cos_off + cos_h * sin_off,  # sin(θ + offset)
-        jnp.asarray(walls.segments, f32),
+        segments,
+        table,
     )
     seen = hit.distance <= camera.max_distance  # [W]; false where nothing is hit
     distance = jnp.where(seen, hit.distance, 0)
@@ -320,12 +330,8 @@ def render(camera: Camera, pose, walls: WallSet) -> jax.Array:
     top = h / 2 - (f * (camera.wall_height - camera.camera_height)) * inverse
     bottom = h / 2 + (f * camera.camera_height) * inverse
 
-    # per column: the wall's colour (a dummy wall stands in for an empty WallSet)
-    colors, stripe = jnp.asarray(walls.colors, f32), jnp.asarray(walls.stripe, f32)
-    if colors.shape[0] == 0:
-        colors, stripe = jnp.zeros((1, 3), f32), jnp.ones((1,), f32)
-    index = jnp.maximum(hit.wall, 0)
-    colors, stripe = colors[index], stripe[index]  # [W, 3], [W]
+    # per column: the wall's colour (a period of 1 where no wall is hit, an empty WallSet's too)
+    colors, stripe = found[:, 4:7], jnp.where(hit.wall >= 0, found[:, 7], 1.0)  # [W, 3], [W]
     phase = hit.u / stripe
     texture = jnp.where(phase - jnp.floor(phase) < 0.5, 1.0, 0.75)
     shade = texture / (1 + camera.attenuation * distance)

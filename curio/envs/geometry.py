@@ -33,6 +33,12 @@ class Contact(NamedTuple):
     wall: jax.Array
 
 
+def _dot2(x, v):
+    """x · v over a last axis of two, written out: XLA's CPU backend runs a batched dot of
+    inner size 2 as a loop of tiny matrix products, many times slower than two multiplies."""
+    return x[..., 0] * v[..., 0] + x[..., 1] * v[..., 1]
+
+
 def closest_points(point, segments) -> tuple[jax.Array, jax.Array]:
     """The nearest point of each segment [K, 4] to `point` [2], and its squared distance.
 
@@ -41,10 +47,10 @@ def closest_points(point, segments) -> tuple[jax.Array, jax.Array]:
     """
     a, b = segments[:, :2], segments[:, 2:]
     ab = b - a
-    length2 = jnp.maximum(jnp.sum(ab * ab, axis=1), 1e-12)
-    t = jnp.clip(jnp.sum((point[None, :] - a) * ab, axis=1) / length2, 0.0, 1.0)
+    length2 = jnp.maximum(_dot2(ab, ab), 1e-12)
+    t = jnp.clip(_dot2(point[None, :] - a, ab) / length2, 0.0, 1.0)
     closest = a + t[:, None] * ab
-    return closest, jnp.sum(jnp.square(closest - point[None, :]), axis=1)
+    return closest, _dot2(closest - point[None, :], closest - point[None, :])
 
 
 def wall_distance(point, segments) -> jax.Array:
@@ -186,7 +192,7 @@ def sweep_disc(center, *, heading, length, turn, radius, segments) -> jax.Array:
     r2 = radius * radius
     a_pt, b_pt = segments[:, :2], segments[:, 2:]
     ab = b_pt - a_pt
-    seg_len = jnp.sqrt(jnp.maximum(jnp.sum(ab * ab, axis=1), 1e-24))
+    seg_len = jnp.sqrt(jnp.maximum(_dot2(ab, ab), 1e-24))
     e = ab / seg_len[:, None]
     rel = center[None, :] - a_pt
     cross = e[:, 0] * rel[:, 1] - e[:, 1] * rel[:, 0]
@@ -194,17 +200,19 @@ def sweep_disc(center, *, heading, length, turn, radius, segments) -> jax.Array:
     n = side[:, None] * jnp.stack([-e[:, 1], e[:, 0]], axis=1)  # unit normal towards the centre
     g0 = jnp.abs(cross)
     c = g0 - radius
-    t_side = _entering_root(c * big_t * big_t + 2 * q * big_t * (n @ h_perp), 2 * q * (n @ h), c)
+    t_side = _entering_root(
+        c * big_t * big_t + 2 * q * big_t * _dot2(n, h_perp), 2 * q * _dot2(n, h), c
+    )
     # the side contact counts only where the foot of the perpendicular lies on the segment
     t_eval = jnp.where(jnp.isfinite(t_side), t_side, 0.0)
     denom = 1 + big_t * big_t * t_eval * t_eval
-    moved_along = 2 * q * t_eval * ((e @ h) + big_t * t_eval * (e @ h_perp)) / denom
-    foot = jnp.sum(rel * e, axis=1) + moved_along
+    moved_along = 2 * q * t_eval * (_dot2(e, h) + big_t * t_eval * _dot2(e, h_perp)) / denom
+    foot = _dot2(rel, e) + moved_along
     t_side = jnp.where((foot >= 0) & (foot <= seg_len), t_side, jnp.inf)
     best = t_side
     for end in (a_pt, b_pt):
         d = center[None, :] - end
-        c = jnp.sum(d * d, axis=1) - r2
-        a = c * big_t * big_t + 4 * q * big_t * (d @ h_perp) + 4 * q * q
-        best = jnp.minimum(best, _entering_root(a, 4 * q * (d @ h), c))
+        c = _dot2(d, d) - r2
+        a = c * big_t * big_t + 4 * q * big_t * _dot2(d, h_perp) + 4 * q * q
+        best = jnp.minimum(best, _entering_root(a, 4 * q * _dot2(d, h), c))
     return best

@@ -25,7 +25,6 @@ from curio.envs.geometry import (
     nearest_wall,
     sweep_disc,
     wall_distance,
-    wrap_angle,
 )
 
 __all__ = ["CreateState", "CreateWorld", "Layout", "SensorNoise", "WorldParams"]
@@ -456,14 +455,29 @@ class CreateWorld(Env):
         r = p.radius
         entered = (blocked > 0) & stopped_by  # the walls that stopped the body
         near = (blocked > 0) & (d2 < (r + _CONTACT_TOLERANCE) ** 2)  # and those it just touches
-        direction = jnp.arctan2(points[:, 1] - pose_touch[1], points[:, 0] - pose_touch[0])
-        phi = wrap_angle(direction - pose_touch[2])  # bearing, counter-clockwise positive
+        # the contact point in the body's frame: ahead (x) and to the left (y) of the heading
+        vx, vy = points[:, 0] - pose_touch[0], points[:, 1] - pose_touch[1]
+        cos_h, sin_h = jnp.cos(pose_touch[2]), jnp.sin(pose_touch[2])
+        ahead, left_of = cos_h * vx + sin_h * vy, cos_h * vy - sin_h * vx
         # a wall the body ran into presses the bumper anywhere on its front half; one it only
         # touches must lie within 80° of the heading (not one it brushes along its side)
-        side = jnp.where(entered, np.pi / 2, _BUMPER_SIDE)
+        cos_side = jnp.where(entered, 0.0, np.cos(_BUMPER_SIDE))
+        sin_side = jnp.where(entered, 1.0, np.sin(_BUMPER_SIDE))
         near = near | entered
-        left = near & (phi >= -_BUMPER_OVERLAP) & (phi <= side)
-        right = near & (phi <= _BUMPER_OVERLAP) & (phi >= -side)
+        # the bearing φ of (ahead, left_of) within [α, β], an arc of less than π, is the point
+        # on the left of the ray at α and on the right of the ray at β: two cross products
+        # (no arctangent a wall)
+        cos_o, sin_o = np.cos(_BUMPER_OVERLAP), np.sin(_BUMPER_OVERLAP)
+        left = (
+            near
+            & (cos_o * left_of + sin_o * ahead >= 0)  # φ ≥ −overlap
+            & (sin_side * ahead - cos_side * left_of >= 0)  # φ ≤ side
+        )
+        right = (
+            near
+            & (sin_o * ahead - cos_o * left_of >= 0)  # φ ≤ overlap
+            & (cos_side * left_of + sin_side * ahead >= 0)  # φ ≥ −side
+        )
         return jnp.stack([jnp.any(left), jnp.any(right)])
 
     def _render(self, pose) -> jax.Array:
