@@ -170,8 +170,9 @@ def cast(origin, angles, walls: WallSet) -> Hit:
         t = (w × e) / (d × e),    s = (w × d) / (d × e).
 
     A ray exactly parallel to a segment (d × e = 0) misses it, and hits at t ≤ 1e-9 are ignored.
-    Each ray keeps the segment of least t, compared as 1/t = (d × e)·(1/(w × e)) (the lowest
-    index on a tie), and u = s·|e|; t and s of the segment kept are the divisions above.
+    Each ray keeps the segment of least t, compared as 1/t = (d × e)·(1/(w × e)) to within
+    2^(b − 23) of t, b = bit_length(K) (4e-6 for 24 walls: the lowest index among those), and
+    u = s·|e|; t and s of the segment kept are the divisions above.
 
     Args:
       origin: the rays' common start (x, y), metres, [2].
@@ -184,7 +185,7 @@ def cast(origin, angles, walls: WallSet) -> Hit:
 
     Note:
       All R × K pairs are tested, in a loop over the K walls: fine for tens of walls, not for
-      thousands.
+      thousands (at most 1,023).
     """
     _check_shape("origin", origin, (2,), "(x, y)")
     if np.ndim(angles) != 1:
@@ -224,10 +225,19 @@ def _cast(origin, dx, dy, segments, table=None) -> tuple[Hit, jax.Array]:
     # once, where an unrolled chain would be fused into (and redone by) each of its consumers,
     # a per-pixel loop among them. With n = w × e (one number per wall) and m = d × e, t = n/m;
     # the loop keeps the largest 1/t = m · (1/n), one multiply a ray (the division is the
-    # wall's), with s = (w × d)/m in [0, 1] tested as a fraction, and a strict > in wall order
-    # keeps the lowest index on a tie. It carries only that key and the wall: XLA's CPU backend
-    # makes each carried value in a fusion of its own that redoes the test, so t and s are
-    # computed once after the loop, for the wall found, by the textbook's divisions.
+    # wall's), with s = (w × d)/m in [0, 1] tested as a fraction. XLA's CPU backend makes each
+    # value a loop carries in a fusion of its own that redoes the whole test, so the loop
+    # carries one: 1/t's bits (a positive float's bits order as an integer's) with the wall's
+    # index in place of the lowest b = bit_length(K) bits of its mantissa, as K − 1 − k so that
+    # a tie keeps the lowest index. Walls nearer by less than 2^(b − 23) of t (4e-6 for 24
+    # walls in float32) count as a tie. t and s are computed after the loop, for the wall
+    # found, by the textbook's divisions.
+    bits = num_walls.bit_length()
+    if bits > 10:
+        raise ValueError(f"segments: at most 1,023 walls can be cast against, got {num_walls}")
+    int_type = jnp.int64 if dx.dtype == jnp.float64 else jnp.int32
+    low = (1 << bits) - 1
+
     def terms(x0, y0, x1, y1):
         ex, ey = x1 - x0, y1 - y0
         wx, wy = x0 - origin[0], y0 - origin[1]
@@ -235,22 +245,22 @@ def _cast(origin, dx, dy, segments, table=None) -> tuple[Hit, jax.Array]:
         return ex, ey, dx * ey - dy * ex, wx * ey - wy * ex, wx * dy - wy * dx
 
     def one_wall(k, best):
-        key, wall = best
         _, _, m, n, n_s = terms(segments[k, 0], segments[k, 1], segments[k, 2], segments[k, 3])
         inverse_t = m * (1 / n)  # 0 for a parallel ray; inf or nan for an origin on the line
         on_segment = jnp.where(m > 0, (n_s >= 0) & (n_s <= m), (n_s <= 0) & (n_s >= m))
-        nearer = on_segment & (inverse_t < 1 / _MIN_T) & (inverse_t > key)  # 0 < t, t < t_best
-        return jnp.where(nearer, inverse_t, key), jnp.where(nearer, k, wall)
+        key = (jax.lax.bitcast_convert_type(inverse_t, int_type) & ~low) | (low - k)
+        nearer = on_segment & (inverse_t > 0) & (inverse_t < 1 / _MIN_T) & (key > best)
+        return jnp.where(nearer, key, best)
 
-    no_hit = (jnp.zeros((num_rays,), dx.dtype), jnp.full((num_rays,), -1, jnp.int32))  # 1/t = 0
+    no_hit = jnp.zeros((num_rays,), int_type)
     if num_rays == 1:  # one ray (the wall sensor) has one consumer: the walls unrolled inline
         best = no_hit
         for k in range(num_walls):
             best = one_wall(k, best)
-        _, wall = best
     else:  # unrolled by 4 where that leaves ≥ 2 trips (one trip would be inlined)
         unroll = 4 if num_walls >= 8 else 1
-        _, wall = jax.lax.fori_loop(0, num_walls, one_wall, no_hit, unroll=unroll)
+        best = jax.lax.fori_loop(0, num_walls, one_wall, no_hit, unroll=unroll)
+    wall = jnp.where(best > 0, low - (best & low), -1).astype(jnp.int32)
     hit = wall >= 0
     found = table[jnp.maximum(wall, 0)]  # [R, 4 + C]
     ex, ey, m, n, n_s = terms(found[:, 0], found[:, 1], found[:, 2], found[:, 3])

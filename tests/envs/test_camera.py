@@ -183,6 +183,23 @@ def test_cast_known_cases():
     assert int(hit.wall[0]) == 0
 
 
+def test_cast_keeps_the_lowest_index_of_walls_at_the_same_distance():
+    # the wall index rides in 1/t's lowest bits: the same wall twice, and a wall behind it
+    wall = [2.0, -1.0, 2.0, 1.0]
+    for order in ([wall, [3.0, -1.0, 3.0, 1.0], wall], [[3.0, -1.0, 3.0, 1.0], wall, wall]):
+        walls = scene(*[(w, RED, 0.2) for w in order] + [(_FAR, RED, 0.2)] * 13)  # 16 walls
+        for rays in (1, 2):  # one ray unrolls the walls inline, more loop over them
+            hit = _cast(jnp.zeros(2, jnp.float32), jnp.zeros(rays, jnp.float32), walls)
+            np.testing.assert_array_equal(hit.wall, [order.index(wall)] * rays)
+            np.testing.assert_allclose(hit.distance, [2.0] * rays)
+
+
+def test_cast_against_too_many_walls_says_how_many_it_takes():
+    walls = WallSet(np.tile(np.float32(_FAR), (1024, 1)), np.zeros((1024, 3)), np.ones(1024))
+    with pytest.raises(ValueError, match=r"at most 1,023 walls.*got 1024"):
+        camera.cast(jnp.zeros(2), jnp.zeros(3), walls)
+
+
 def test_cast_without_walls():
     empty = WallSet(np.zeros((0, 4), np.float32), np.zeros((0, 3), np.float32), np.zeros(0))
     hit = jax.jit(camera.cast)(jnp.zeros(2), jnp.zeros(3), empty)
