@@ -54,6 +54,34 @@ PEN2 = envs.Pen(camera=SMALL, body=envs.CREATE2)
 # --- API ------------------------------------------------------------------------------------------
 
 
+def _primitives(jaxpr, found=None):
+    """Every primitive of a jaxpr and its sub-jaxprs, with the loops' carried values."""
+    found = [] if found is None else found
+    for eqn in jaxpr.eqns:
+        found.append((eqn.primitive.name, [str(v.aval) for v in eqn.outvars]))
+        for param in eqn.params.values():
+            inner = getattr(param, "jaxpr", None)
+            if inner is not None:
+                _primitives(getattr(inner, "jaxpr", inner), found)
+    return found
+
+
+@pytest.mark.parametrize("world", [envs.Pen, envs.Rooms])
+def test_the_step_keeps_off_what_xla_runs_slowly_on_a_cpu(world):
+    # BENCHMARKS.md, "the step without XLA's slow CPU paths": a batched dot product of two
+    # numbers ran as a loop of tiny matrix products, an arctangent a wall cost the bumpers 25 ×
+    # their cross products, and each value the cast's loop carried was a fusion that redid its test
+    env = world()
+    state = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(0), 4))
+    found = _primitives(jax.make_jaxpr(jax.vmap(env.step))(state, jnp.zeros((4, 2))).jaxpr)
+    names = {name for name, _ in found}
+    assert not names & {"dot_general", "atan2"}, names & {"dot_general", "atan2"}
+    loops = [outs for name, outs in found if name == "scan"]
+    assert loops, "the cast loops over the walls"
+    for outs in loops:  # the loop's index and one number a ray
+        assert len(outs) == 2 and outs[1] == f"int32[4,{env.camera.width}]", outs
+
+
 def test_brax_registry_and_sizes():
     import brax.envs
 
