@@ -72,8 +72,10 @@ def test_the_step_keeps_off_what_xla_runs_slowly_on_a_cpu(world):
     # numbers ran as a loop of tiny matrix products, an arctangent a wall cost the bumpers 25 ×
     # their cross products, and each value the cast's loop carried was a fusion that redid its test
     env = world()
-    state = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(0), 4))
-    found = _primitives(jax.make_jaxpr(jax.vmap(env.step))(state, jnp.zeros((4, 2))).jaxpr)
+    keys = jax.ShapeDtypeStruct((4, 2), jnp.uint32)
+    state = jax.eval_shape(jax.vmap(env.reset), keys)  # traced only: nothing is compiled
+    action = jax.ShapeDtypeStruct((4, 2), jnp.float32)
+    found = _primitives(jax.make_jaxpr(jax.vmap(env.step))(state, action).jaxpr)
     names = {name for name, _ in found}
     assert not names & {"dot_general", "atan2"}, names & {"dot_general", "atan2"}
     loops = [outs for name, outs in found if name == "scan"]
