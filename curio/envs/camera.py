@@ -171,8 +171,9 @@ def cast(origin, angles, walls: WallSet) -> Hit:
 
     A ray exactly parallel to a segment (d × e = 0) misses it, and hits at t ≤ 1e-9 are ignored.
     Each ray keeps the segment of least t, compared as 1/t = (d × e)·(1/(w × e)) to within
-    2^(b − 23) of t, b = bit_length(K) (4e-6 for 24 walls: the lowest index among those), and
-    u = s·|e|; t and s of the segment kept are the divisions above.
+    2^(b − 23) of t in float32 (2^(b − 52) in float64), b = bit_length(K) (4e-6 for 24 walls:
+    the lowest index among those), and u = s·|e|; t and s of the segment kept are the
+    divisions above.
 
     Args:
       origin: the rays' common start (x, y), metres, [2].

@@ -50,7 +50,8 @@ def closest_points(point, segments) -> tuple[jax.Array, jax.Array]:
     length2 = jnp.maximum(_dot2(ab, ab), 1e-12)
     t = jnp.clip(_dot2(point[None, :] - a, ab) / length2, 0.0, 1.0)
     closest = a + t[:, None] * ab
-    return closest, _dot2(closest - point[None, :], closest - point[None, :])
+    offset = closest - point[None, :]
+    return closest, _dot2(offset, offset)
 
 
 def wall_distance(point, segments) -> jax.Array:
