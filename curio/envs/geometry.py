@@ -7,6 +7,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 __all__ = [
     "Contact",
@@ -210,10 +211,34 @@ def sweep_disc(center, *, heading, length, turn, radius, segments) -> jax.Array:
     moved_along = 2 * q * t_eval * (_dot2(e, h) + big_t * t_eval * _dot2(e, h_perp)) / denom
     foot = _dot2(rel, e) + moved_along
     t_side = jnp.where((foot >= 0) & (foot <= seg_len), t_side, jnp.inf)
-    best = t_side
-    for end in (a_pt, b_pt):
+
+    def t_end(end):  # the first contact with each of the points `end` [P, 2], [P]
         d = center[None, :] - end
         c = _dot2(d, d) - r2
         a = c * big_t * big_t + 4 * q * big_t * _dot2(d, h_perp) + 4 * q * q
-        best = jnp.minimum(best, _entering_root(a, 4 * q * _dot2(d, h), c))
-    return best
+        return _entering_root(a, 4 * q * _dot2(d, h), c)
+
+    shared = _shared_ends(segments)
+    if shared is None:
+        return jnp.minimum(t_side, jnp.minimum(t_end(a_pt), t_end(b_pt)))
+    # walls that meet share an end: each distinct point is tested once (the rooms' 48 ends are
+    # 28 points), by the same arithmetic, so the times are the same to the bit
+    points, of_a, of_b = shared
+    t_point = t_end(jnp.asarray(points, segments.dtype))
+    return jnp.minimum(t_side, jnp.minimum(t_point[of_a], t_point[of_b]))
+
+
+def _shared_ends(segments):
+    """The distinct end points of concrete segments [K, 4] and each segment's two indices into
+    them, (points [P, 2], index of a [K], index of b [K]); None for traced segments."""
+    try:
+        ends = np.asarray(segments)
+    except jax.errors.TracerArrayConversionError:
+        return None
+    ends = np.concatenate([ends[:, :2], ends[:, 2:]])  # [2K, 2]
+    points, index = np.unique(ends, axis=0, return_inverse=True)
+    index = index.reshape(-1)
+    if len(points) == len(ends):
+        return None  # no end shared: the plain form
+    k = len(segments)
+    return points, index[:k], index[k:]

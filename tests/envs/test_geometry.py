@@ -157,3 +157,30 @@ def test_geometry_sweep_disc_hits_the_segment_side_and_its_end():
     side = jnp.array([[0.0, 0.2, 1.0, 0.2]])
     t = sweep_disc(jnp.zeros(2), heading=0.0, length=1.0, turn=0.0, radius=0.1, segments=side)
     assert np.isinf(np.asarray(t)).all()
+
+
+def test_geometry_sweep_disc_tests_each_shared_end_once_to_the_same_bit():
+    from curio.envs.geometry import _shared_ends, sweep_disc
+
+    # the rooms' walls meet at corners: 48 ends, 28 distinct points, each tested once; traced
+    # segments (whose ends cannot be compared while tracing) take the plain form
+    segments = envs.Rooms()._walls.segments
+    points, of_a, of_b = _shared_ends(segments)
+    assert len(points) == 28
+    np.testing.assert_array_equal(points[of_a], np.asarray(segments)[:, :2])
+    np.testing.assert_array_equal(points[of_b], np.asarray(segments)[:, 2:])
+    rng = np.random.default_rng(0)
+    starts = jnp.asarray(rng.uniform([0, -3, -np.pi], [12, 3, np.pi], (4096, 3)), jnp.float32)
+    steps = jnp.asarray(rng.uniform([-3, -0.3], [3, 0.3], (4096, 2)), jnp.float32)
+
+    def sweep(segs):
+        return jax.vmap(
+            lambda q, s: sweep_disc(
+                q[:2], heading=q[2], length=s[0], turn=s[1], radius=0.17, segments=segs
+            )
+        )(starts, steps)
+
+    shared = np.asarray(jax.jit(lambda: sweep(segments))())
+    plain = np.asarray(jax.jit(sweep)(segments))
+    assert np.isfinite(shared).sum() > 1000  # contacts, not only misses
+    np.testing.assert_array_equal(shared, plain)
