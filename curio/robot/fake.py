@@ -88,7 +88,6 @@ READY_TIMEOUT_S = 120.0  # the child imports JAX and compiles the world before i
 # Create 2 wheel encoders: 508.8 counts a revolution of a 72 mm wheel (Create 2 OI, packet 43)
 MM_PER_COUNT = math.pi * 72.0 / 508.8
 _HEADER_BYTES = 64  # the camera's shared memory: a header, then the image
-_SLOW_S = 0.02  # a turn of the child's loop longer than this is recorded (slow_turns.jsonl)
 WORLDS = ("pen", "rooms")  # the worlds the fake's body can drive in
 
 

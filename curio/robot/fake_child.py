@@ -19,13 +19,14 @@ import numpy as np
 from curio.robot import child, oi
 from curio.robot.fake import (
     _HEADER_BYTES,
-    _SLOW_S,
     CAMERA_FPS,
     MM_PER_COUNT,
     PERIOD_S,
 )
 
 __all__: list[str] = []  # the child's side: run as a module, nothing to import
+
+_SLOW_S = 0.02  # a turn of the child's loop longer than this is recorded (slow_turns.jsonl)
 
 
 def _child_main(config: dict) -> int:
