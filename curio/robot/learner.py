@@ -60,7 +60,8 @@ def _send(sock: socket.socket, obj: Any) -> None:
 
 
 def _recv(sock: socket.socket) -> Any:
-    """The next message, or raise EOFError where the other end closed."""
+    """The next message, or raise EOFError where the other end closed (ConnectionResetError
+    where it closed with a message of this end's unread)."""
     (size,) = _HEADER.unpack(_read(sock, _HEADER.size))
     return pickle.loads(_read(sock, size))
 
@@ -286,7 +287,7 @@ def _serve(sock: socket.socket) -> int:
 
     try:
         message = _recv(sock)
-    except EOFError:
+    except (EOFError, ConnectionResetError):
         return 0
     try:
         kind, factory, state, key_data, nice = message
@@ -319,7 +320,9 @@ def _serve(sock: socket.socket) -> int:
     while True:
         try:
             message = _recv(sock)
-        except EOFError:
+        except (EOFError, ConnectionResetError):
+            # the parent closed the socket (a reset where it closed with this child's "ready"
+            # or last reply unread): the run is over, not an error
             return 0
         try:
             kind, part, updates = message

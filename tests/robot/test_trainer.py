@@ -192,6 +192,20 @@ def test_a_learner_process_learns_what_the_thread_learns(tmp_path):
         np.testing.assert_allclose(nearest, 0.0, atol=1e-5, err_msg=f"{name}: {seen}")
 
 
+def test_a_learner_process_whose_parent_closes_with_its_reply_unread_exits_0():
+    """A run shorter than the child's compile: the parent closes its socket with the child's
+    "ready" unread, which resets the connection; the child ends as at end-of-file (exit 0),
+    not with a traceback."""
+    import select
+
+    beside = _process()
+    state = State(count=jnp.int32(0), params=jnp.float32(0.0))
+    beside.start(state, jax.random.key(0), Agent().learned(state))
+    readable, _, _ = select.select([beside._sock], [], [], 120.0)
+    assert readable  # "ready" is in the parent's buffer, unread
+    assert beside.close() == 0
+
+
 def test_a_learner_process_that_fails_is_reported_with_its_traceback(tmp_path):
     err = io.StringIO()
     loop, learning, _link, _calls = _loop(tmp_path, Agent(), err=err, beside=_process(fail=True))
