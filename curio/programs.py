@@ -30,6 +30,10 @@ Two details of XLA's CPU executables decide how a program is saved:
   saved: the next start loads it from here. The persistent cache keeps that second entry too
   (one per program a start had to save again).
 
+`Kept(fn, name, key)` is `jax.jit(fn)` with its program from here: it starts loading the
+program on a thread when it is made (a robot's start goes on meanwhile), and compiles and keeps
+it at its first call if none was kept.
+
 A key that leaves out something the function depends on would give back a program built for
 something else: callers put into it everything their traced function reads besides curio's
 code (curio's own callers: `make demo`'s experiment, keyed by its config and seeds, and the
@@ -63,6 +67,7 @@ __all__ = [
     "HIT_EVENT",
     "LOAD_EVENT",
     "MAX_PROGRAMS",
+    "Kept",
     "compile_and_save",
     "directory",
     "enable",
@@ -356,3 +361,64 @@ def load_or_compile(name: str, key: str, lower: Callable[[], Any], *, background
     if program is not None:
         return program
     return compile_and_save(name, key, lower(), background=background)
+
+
+class Kept:
+    """`jax.jit(fn)` whose program comes whole from the store (`load`), loaded on a thread from
+    the moment it is made; without one, the first call lowers `fn` for its arguments and
+    compiles and keeps it (`compile_and_save`). With the store off it is `jax.jit(fn)`.
+
+    The program is one compile for the first call's shapes and types: a later call with others
+    (which a loaded program refuses, with a TypeError, before it runs) goes to `jax.jit(fn)`,
+    which compiles for them as it would have anyway.
+
+    Args:
+      fn: the function to jit.
+      name, key: as `load_or_compile`'s: `key` must stand for everything `fn` closes over or
+        branches on besides curio's code.
+      background: as `compile_and_save`'s. False for a process that must not compile beside
+        its work once that has started (a robot's loop): a start whose program the persistent
+        cache gave back then compiles it once more before it returns.
+
+    Attributes:
+      whole: after the first call, whether the program came whole from the store.
+    """
+
+    def __init__(self, fn: Callable, name: str, key: str, *, background: bool = True):
+        import jax
+
+        _path(name, key)  # a bad name raises here, not on the loading thread
+        self.name, self.key, self.background = name, key, background
+        self.jitted = jax.jit(fn)
+        self.whole: bool | None = None
+        self._program = None
+        self._loaded: list = []
+        self._loading: threading.Thread | None = None
+        if _directory is not None:
+            self._loading = threading.Thread(
+                target=lambda: self._loaded.append(load(name, key)),
+                name=f"curio-load-{name}",
+                daemon=True,
+            )
+            self._loading.start()
+
+    def compiled(self, *args):
+        """The program for `args`: the one kept, else `fn` lowered for them and compiled."""
+        if self._program is None:
+            if self._loading is not None:
+                self._loading.join()
+                self._loading = None
+            program = self._loaded[0] if self._loaded else None
+            self.whole = program is not None
+            if program is None:
+                lowered = self.jitted.lower(*args)
+                program = compile_and_save(self.name, self.key, lowered, background=self.background)
+            self._program = program
+        return self._program
+
+    def __call__(self, *args):
+        program = self.compiled(*args)
+        try:
+            return program(*args)
+        except TypeError:  # other shapes or types than the program's: checked before it runs
+            return self.jitted(*args)

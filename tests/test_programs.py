@@ -111,6 +111,51 @@ def test_with_the_store_off_a_program_is_compiled_and_nothing_written(tmp_path):
         programs.enable(before)
 
 
+def test_kept_loads_its_program_whole_on_a_second_start_and_computes_the_same(store):
+    x, y = _args()
+    traced = []
+
+    def f(x, y):
+        traced.append(1)
+        return _f(x, y)
+
+    first = programs.Kept(f, "kept", "key 1")
+    a = first(x, y)
+    programs.wait_for_background()
+    assert first.whole is False and len(traced) == 1
+    assert len(list(store.glob("kept-*.program"))) == 1
+    second = programs.Kept(f, "kept", "key 1")  # loading starts here, on a thread
+    b = second(x, y)
+    assert second.whole is True and len(traced) == 1  # loaded: not traced again
+    for u, v, w in zip(a, b, jax.jit(_f)(x, y), strict=True):
+        np.testing.assert_array_equal(np.asarray(u), np.asarray(w))
+        np.testing.assert_array_equal(np.asarray(v), np.asarray(w))
+    # arguments of other shapes than the program's: jitted for them, as jax.jit would
+    c = second(x[:2], y[:2])
+    assert len(traced) == 2
+    for u, w in zip(c, jax.jit(_f)(x[:2], y[:2]), strict=True):
+        np.testing.assert_array_equal(np.asarray(u), np.asarray(w))
+    # another key is another program
+    third = programs.Kept(f, "kept", "key 2")
+    third(x, y)
+    programs.wait_for_background()
+    assert third.whole is False and len(list(store.glob("kept-*.program"))) == 2
+    with pytest.raises(ValueError, match="letters, digits"):
+        programs.Kept(f, "a/b", "key 1")
+
+
+def test_kept_with_the_store_off_is_jax_jit(tmp_path):
+    before = programs.directory()
+    programs.enable(None)
+    try:
+        kept = programs.Kept(_f, "kept", "key 1")
+        for u, w in zip(kept(*_args()), jax.jit(_f)(*_args()), strict=True):
+            np.testing.assert_array_equal(np.asarray(u), np.asarray(w))
+        assert kept.whole is False
+    finally:
+        programs.enable(before)
+
+
 def test_the_command_puts_programs_beside_its_cache_unless_told_not_to(tmp_path):
     before = programs.directory()
     try:

@@ -376,6 +376,7 @@ def make_step(
     prepare: Callable | None = None,
     advance: Callable | None = None,
     view: Callable | None = None,
+    jit: Callable | None = None,
 ) -> Callable:
     """The loop's step: `(state, obs, cycle) -> (state, command, info)`, jitted.
 
@@ -393,6 +394,9 @@ def make_step(
         reads (`RoomsAgent.acting`), taken outside the jitted call and handed to it in the
         state's place, since a jitted call pays for every array it is handed as well;
         `advance` gets the whole state.
+      jit: what jits the step (default `jax.jit`); `curio robot` passes one that keeps the
+        program whole (`curio.programs.Kept`), so that a second start neither traces nor
+        lowers it.
 
     Returns:
       The jitted function (with `advance`, a function around it).
@@ -409,7 +413,7 @@ def make_step(
             state = prepare(state, cycle)
         return agent_step(state, obs, jax.random.fold_in(key, cycle))
 
-    jitted = jax.jit(step)
+    jitted = (jax.jit if jit is None else jit)(step)
     if advance is None:
         return jitted
 
@@ -417,6 +421,7 @@ def make_step(
         change, command, info = jitted(state if view is None else view(state), obs, cycle)
         return advance(state, change), command, info
 
+    advanced.jitted = jitted  # the jitted call inside
     return advanced
 
 

@@ -453,7 +453,7 @@ def _run_prepared(
         import jax
         import numpy as np
 
-        from curio import log
+        from curio import log, programs
         from curio.agents.checkpoint import Checkpointer
         from curio.agents.surprise import SIGNALS, SurpriseAgent
         from curio.robot.camera import Camera
@@ -512,6 +512,7 @@ def _run_prepared(
             meta.update(mode="teleop", **dataclasses.asdict(drive))
             agent = keyboard.Keyboard(drive)
             step = make_step(agent.act, key)
+            init = jax.jit(agent.init)
             demo = log.Writer(out / "demo", meta, chunk_records=8)  # about 1 s of decisions
             extra = dict(
                 checkpointer=None, not_taken=agent.not_taken, trainer=teleop_shell.recorder(demo)
@@ -526,13 +527,22 @@ def _run_prepared(
                 else (config.learner, None)
             )
             agent = RoomsAgent(config.agent, learner_config, pretrained=nets)
+            # the step and its hold come whole from `curio.programs`, as seed A's do below (the
+            # networks are the state's, an input); the initialisation closes over the
+            # pre-trained networks, so it is jitted as it is
+            kept = repr(
+                (model, config.agent, learner_config, rc.seed, tuple(cam.size or IMAGE_SHAPE))
+            )
+            kept_jit = functools.partial(programs.Kept, key=kept, background=False)
             # a cycle returns only what it changed: the networks are not copied every 30 ms
             step = make_step(
                 agent.cycle,
                 jax.random.fold_in(key, 1),
                 advance=agent.advance,
                 view=agent.acting,
+                jit=functools.partial(kept_jit, name="robot-rooms-step"),
             )
+            init = jax.jit(agent.init)
             meta.update(
                 mode="rooms",
                 agent="rooms",
@@ -567,7 +577,7 @@ def _run_prepared(
             )
             extra = dict(
                 checkpointer=ckpt,
-                not_taken=jax.jit(agent.not_taken),
+                not_taken=kept_jit(agent.not_taken, name="robot-rooms-hold"),
                 trainer=learning.run,
                 # the thread records decisions between updates: 30 s of cycles wait for it
                 trainer_queue=1024,
@@ -579,7 +589,20 @@ def _run_prepared(
             def prepare(state, cycle):
                 return state._replace(curious_mode=cycle >= curious_start)
 
-            step = make_step(agent.act, jax.random.fold_in(key, 1), prepare=prepare)
+            # the step, its hold and the initialisation come whole from `curio.programs` where
+            # the command keeps them (loaded on threads from here, beside the link's start):
+            # a second start neither traces nor lowers them. Their key: all they close over
+            # besides curio's code (the config, the seed's key, the cycle the curiosity starts)
+            # and the observation's shapes (the model's sensors, the camera's size)
+            kept = repr((model, config.agent, rc.seed, curious_start, tuple(cam.size or size)))
+            kept_jit = functools.partial(programs.Kept, key=kept, background=False)
+            step = make_step(
+                agent.act,
+                jax.random.fold_in(key, 1),
+                prepare=prepare,
+                jit=functools.partial(kept_jit, name="robot-step"),
+            )
+            init = kept_jit(agent.init, name="robot-init")
             meta.update(
                 gvf_names=list(agent.horde.names),
                 delta_sign=np.asarray(agent.sign).tolist(),  # the logged δ's sign per GVF
@@ -590,7 +613,7 @@ def _run_prepared(
             )
             ckpt = Checkpointer(out / "checkpoints", max_to_keep=rc.checkpoint_keep)
             # a held cycle is learned as the stop the wheels did (the loop's warm-up compiles it)
-            extra = dict(checkpointer=ckpt, not_taken=jax.jit(agent.not_taken))
+            extra = dict(checkpointer=ckpt, not_taken=kept_jit(agent.not_taken, name="robot-hold"))
         writer = log.Writer(out / "log", meta, chunk_records=rc.log_chunk_records)
         loop = Loop(
             step=step,
@@ -608,7 +631,7 @@ def _run_prepared(
         # jitted: one program, loaded from the compilation cache on a second start, where
         # its operations one by one took 0.64 s warm and 2.5 s cold (seed A's; 0.15 s and
         # 0.9 s jitted). The values agree to rounding; `curio replay` reads the logged ones
-        loop.state = jax.jit(agent.init)(jax.random.fold_in(key, 0), obs)
+        loop.state = init(jax.random.fold_in(key, 0), obs)
         if rooms:
             print(
                 "curio robot: seed B's agent with "
@@ -644,9 +667,16 @@ def _run_prepared(
         )
         compile_t0 = time.perf_counter()
         loop.warm()
+        # seed B's step is a function around its Kept program (make_step's advance)
+        steps = (init, step, getattr(step, "jitted", None), extra["not_taken"])
+        kept = [f for f in steps if isinstance(f, programs.Kept)]
+        if kept and all(f.whole for f in kept):
+            how = "loaded whole from the store of programs"
+        else:
+            how = "from the compilation cache where it held them"
         print(
             f"curio robot: compiled in {time.perf_counter() - compile_t0:.1f} s "
-            "(the step and its hold; from the compilation cache where it held them)",
+            f"(the step and its hold; {how})",
             file=err,
         )
         start_signals.check()  # a Ctrl-C during the compile, if something caught its raise

@@ -1,8 +1,10 @@
 """`curio robot`'s arguments and exit codes: checked before anything starts, a failed start or a
-Ctrl-C leaves nothing behind, a used --out is refused; and the command imports no heavy package."""
+Ctrl-C leaves nothing behind, a used --out is refused; the command imports no heavy package; and
+a second start loads the agent's programs whole."""
 
 from __future__ import annotations
 
+import json
 import os
 import pathlib
 import subprocess
@@ -162,3 +164,39 @@ def test_the_robot_command_imports_only_the_standard_library_at_its_top(module):
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
     assert out.stdout.strip() == "[]", out.stderr
+
+
+def test_a_second_start_loads_the_agents_programs_whole_and_drives(tmp_path):
+    """With the store of whole programs on (`curio.programs`, as `curio robot` keeps it beside
+    its cache), the first start keeps seed A's step, hold and initialisation, and the second
+    loads all three (a load marks the file used) and drives as the first did."""
+    env = {**os.environ, "CURIO_PROGRAMS": "1"}
+    # the suite's persistent cache, so that its programs load; the whole programs go to a store
+    # of this test's own, beside a cache directory named for it (`curio.compile_cache`)
+    env["JAX_COMPILATION_CACHE_DIR"] = os.environ.get("CURIO_TEST_JAX_CACHE_DIR") or str(
+        tmp_path / "jax"
+    )
+    store = pathlib.Path(env["JAX_COMPILATION_CACHE_DIR"]) / "curio-programs"
+    command = [sys.executable, "-m", "curio.cli", "robot", "--port", "fake", "--duration", "0.5"]
+    runs = []
+    for name in ("first", "second"):
+        out = tmp_path / name
+        proc = subprocess.run(
+            [*command, "--out", str(out), "--quiet"],
+            capture_output=True,
+            text=True,
+            cwd=ROOT,
+            env=env,
+            timeout=300,
+        )
+        assert proc.returncode == 0, proc.stderr[-4000:]
+        runs.append(proc.stderr)
+        if name == "first":
+            kept = sorted(store.glob("robot-*.program"))
+            assert [p.name.split("-")[1] for p in kept] == ["hold", "init", "step"]
+            for path in kept:
+                os.utime(path, (0, 0))
+        assert json.loads((out / "metrics.json").read_text())["cycles"] > 0
+    assert "loaded whole from the store of programs" not in runs[0]
+    assert "loaded whole from the store of programs" in runs[1]
+    assert all(path.stat().st_mtime > 0 for path in kept)  # loaded, not compiled again
