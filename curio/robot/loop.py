@@ -857,8 +857,10 @@ class Loop:
             "t": np.float64(start),
             "period_ms": np.float32(period_ms),
             "compute_ms": np.float32(compute_ms),
-            "sensor_age_ms": np.float32((start - sensors.t) * 1e3),
-            "frame_age_ms": np.float32((start - frame.t) * 1e3),
+            # at the step's read of them, not the cycle's start: a frame that arrives between the
+            # two (a late cycle on a loaded machine) would be of negative age
+            "sensor_age_ms": np.float32((t_compute - sensors.t) * 1e3),
+            "frame_age_ms": np.float32((t_compute - frame.t) * 1e3),
             "sensor_seq": np.int64(sensors.seq),
             "frame_seq": np.int64(frame.seq),
         }

@@ -315,6 +315,23 @@ def test_every_cycle_is_logged_and_commanded(tmp_path):
     assert metrics["cycles"] == n and set(metrics["cycle_period_ms"]) == {"p50", "p99", "max"}
 
 
+def test_a_late_cycle_logs_its_frames_ages_at_the_steps_read_never_negative(tmp_path):
+    """An update applied between two cycles (here 50 ms, before the first) makes the step read
+    its frames well after the cycle began; the frames that arrived meanwhile are logged with
+    their age at that read, ≥ 0 (counted from the cycle's start they were about −45 ms)."""
+    loop, _link, _rec, _calls = make_loop(tmp_path)
+
+    def slow(state):
+        time.sleep(0.05)
+        return state
+
+    loop.post(slow)
+    loop.run(duration=0.3, install_signals=False)
+    records = log.read(tmp_path / "log").records
+    assert np.all(records["sensor_age_ms"] >= 0) and np.all(records["frame_age_ms"] >= 0)
+    assert records["sensor_age_ms"][0] < 30  # the link streams every 5 ms
+
+
 def test_a_stall_stops_the_wheels_until_frames_return(tmp_path):
     loop, link, _rec, _calls = make_loop(tmp_path)
 
