@@ -176,11 +176,15 @@ def fingerprint() -> str:
     return _fingerprint
 
 
+def _check_name(name: str) -> None:
+    if not name or not all(c.isalnum() or c in "-_." for c in name):
+        raise ValueError(f"program name: letters, digits, '-', '_' and '.' only, got {name!r}")
+
+
 def _path(name: str, key: str) -> pathlib.Path | None:
     if _directory is None:
         return None
-    if not name or not all(c.isalnum() or c in "-_." for c in name):
-        raise ValueError(f"program name: letters, digits, '-', '_' and '.' only, got {name!r}")
+    _check_name(name)
     digest = hashlib.sha256(f"{fingerprint()}\0{name}\0{key}".encode()).hexdigest()[:32]
     return _directory / f"{name}-{digest}{_SUFFIX}"
 
@@ -387,7 +391,7 @@ class Kept:
     def __init__(self, fn: Callable, name: str, key: str, *, background: bool = True):
         import jax
 
-        _path(name, key)  # a bad name raises here, not on the loading thread
+        _check_name(name)  # here, store or not, and not on the loading thread
         self.name, self.key, self.background = name, key, background
         self.jitted = jax.jit(fn)
         self.whole: bool | None = None

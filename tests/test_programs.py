@@ -152,6 +152,8 @@ def test_kept_with_the_store_off_is_jax_jit(tmp_path):
         for u, w in zip(kept(*_args()), jax.jit(_f)(*_args()), strict=True):
             np.testing.assert_array_equal(np.asarray(u), np.asarray(w))
         assert kept.whole is False
+        with pytest.raises(ValueError, match="letters, digits"):
+            programs.Kept(_f, "a/b", "key 1")
     finally:
         programs.enable(before)
 
