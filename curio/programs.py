@@ -11,7 +11,8 @@ everything the program was built from:
   config's repr, the number of seeds, a static length);
 - the code: a digest of every `.py` file of the `curio` package, so any change to curio
   recompiles;
-- the platform: jax's and jaxlib's versions, the backend, its devices, the CPU's model and
+- the platform: jax's and jaxlib's versions (and flax's, optax's, numpy's and ml_dtypes'),
+  the backend, its devices, the CPU's model and
   instruction-set flags (XLA compiles for the host's), Python's version, every JAX setting
   and the `XLA_FLAGS`, `JAX_*` and `CURIO_*` environment variables.
 
@@ -38,7 +39,9 @@ A key that leaves out something the function depends on would give back a progra
 something else: callers put into it everything their traced function reads besides curio's
 code (curio's own callers: `make demo`'s experiment, keyed by its config and seeds, and the
 fake Create's child, by its model, world, field of view and frame period; the child finds the
-store through `CURIO_PROGRAMS_DIR`, which `curio.robot.child.with_compile_cache` sets).
+store through `CURIO_PROGRAMS_DIR`, which `curio.robot.child.with_compile_cache` sets; and
+`curio robot`'s agent step, hold and initialisation, by the agent's config, the seed, the model
+and the camera's size, with `Kept`).
 
 Files are `NAME-DIGEST.program` (a pickle, written whole or not at all); at most
 `MAX_PROGRAMS` are kept, the least recently used removed first. A file that does not load is
@@ -141,6 +144,20 @@ def _cpu() -> str:
     return "\n".join(line for line in lines if line.split(":")[0].strip() in wanted)[:100_000]
 
 
+# the libraries besides jax whose code curio's traced functions run (flax's nnx in seed B's
+# networks, optax's updates) or whose types they carry (numpy, ml_dtypes)
+_TRACED_LIBRARIES = ("flax", "optax", "numpy", "ml_dtypes")
+
+
+def _version(name: str) -> str | None:
+    from importlib import metadata
+
+    try:
+        return metadata.version(name)
+    except metadata.PackageNotFoundError:
+        return None
+
+
 def fingerprint() -> str:
     """A digest of the code and the platform a program is compiled for (once per process)."""
     global _fingerprint
@@ -164,6 +181,8 @@ def fingerprint() -> str:
             "code": _code_digest(),
             "jax": jax.__version__,
             "jaxlib": jaxlib.__version__,
+            # the libraries whose Python code a curio program traces besides jax's own
+            "libraries": {name: _version(name) for name in _TRACED_LIBRARIES},
             "python": sys.version,
             "machine": platform.machine(),
             "cpu": hashlib.sha256(_cpu().encode()).hexdigest(),
@@ -372,9 +391,9 @@ class Kept:
     the moment it is made; without one, the first call lowers `fn` for its arguments and
     compiles and keeps it (`compile_and_save`). With the store off it is `jax.jit(fn)`.
 
-    The program is one compile for the first call's shapes and types: a later call with others
-    (which a loaded program refuses, with a TypeError, before it runs) goes to `jax.jit(fn)`,
-    which compiles for them as it would have anyway.
+    The program is one compile for the first call's shapes and types: a call with others (which
+    a program refuses, with a TypeError, before it runs) turns it into `jax.jit(fn)` from then
+    on, which compiles for them as it would have anyway, with a warning (`whole` is then False).
 
     Args:
       fn: the function to jit.
@@ -399,6 +418,7 @@ class Kept:
         self._loaded: list = []
         self._loading: threading.Thread | None = None
         if _directory is not None:
+            fingerprint()  # once, on the caller's thread (it reads JAX's settings)
             self._loading = threading.Thread(
                 target=lambda: self._loaded.append(load(name, key)),
                 name=f"curio-load-{name}",
@@ -422,7 +442,17 @@ class Kept:
 
     def __call__(self, *args):
         program = self.compiled(*args)
+        if program is self.jitted:
+            return program(*args)
         try:
             return program(*args)
-        except TypeError:  # other shapes or types than the program's: checked before it runs
+        except TypeError as err:  # other shapes or types than the program's: checked before it runs
+            # from now on as jax.jit (which compiles for them, and raises what is not a mismatch
+            # again), and said once: such a program is neither kept nor loaded whole
+            warnings.warn(
+                f"{self.name}: called with other arguments than its program's ({err}); "
+                "compiled for them, not kept",
+                stacklevel=2,
+            )
+            self._program, self.whole = self.jitted, False
             return self.jitted(*args)

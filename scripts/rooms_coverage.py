@@ -3,7 +3,8 @@
     python scripts/rooms_coverage.py R_a/seed_0 R_a/seed_1 ... [--cell 0.25] [--json FILE]
 
 Each argument is a single `curio rooms` run directory (a seed's, under `curio rooms --seeds`)
-whose step-1 checkpoint holds the networks of `imitation` and `imitation_curiosity`. Each
+whose step-1 checkpoint holds the networks of its trained policies, `imitation` and
+`imitation_curiosity` among them. Each
 policy's Q-network drives the evaluation's runs again, learning off, with ε `evaluation.epsilon`
 and the key `curio rooms` gives that policy (`fold_in(k_eval, POLICIES.index(name))`), on the
 worlds of the code that runs this script. A run's coverage is the number of distinct cells of a
@@ -49,7 +50,12 @@ def one_seed(run: pathlib.Path, cell: float) -> dict:
     k_init = jax.random.split(jax.random.key(config.seed), 6)[1]
     k_eval = jax.random.split(jax.random.key(config.seed), 6)[5]
     fresh = setup.learner.init(k_init)
-    like = {name: {"model": fresh.model, "q": fresh.q} for name in COMPARED}
+    # step 1 holds every trained policy of the run's list (`curio rooms` saves them all)
+    trained = [n for n in config.evaluation.policies if n not in ("random", "demonstrator")]
+    missing = [n for n in COMPARED if n not in trained]
+    if missing:
+        raise SystemExit(f"{run}: its policies {trained} lack {missing}; this compares {COMPARED}")
+    like = {name: {"model": fresh.model, "q": fresh.q} for name in trained}
     with Checkpointer(run / "checkpoints", max_to_keep=None) as ckpt:
         saved = ckpt.restore(1, like)
     logged = json.loads((run / "metrics.json").read_text())["rooms"]

@@ -130,10 +130,14 @@ def test_kept_loads_its_program_whole_on_a_second_start_and_computes_the_same(st
     for u, v, w in zip(a, b, jax.jit(_f)(x, y), strict=True):
         np.testing.assert_array_equal(np.asarray(u), np.asarray(w))
         np.testing.assert_array_equal(np.asarray(v), np.asarray(w))
-    # arguments of other shapes than the program's: jitted for them, as jax.jit would
-    c = second(x[:2], y[:2])
-    assert len(traced) == 2
+    # arguments of other shapes than the program's: jitted for them, as jax.jit would, from then
+    # on, and said once; the program is no longer the one loaded whole
+    with pytest.warns(UserWarning, match="other arguments than its program's"):
+        c = second(x[:2], y[:2])
+    assert len(traced) == 2 and second.whole is False
     for u, w in zip(c, jax.jit(_f)(x[:2], y[:2]), strict=True):
+        np.testing.assert_array_equal(np.asarray(u), np.asarray(w))
+    for u, w in zip(second(x, y), jax.jit(_f)(x, y), strict=True):  # no warning: jitted now
         np.testing.assert_array_equal(np.asarray(u), np.asarray(w))
     # another key is another program
     third = programs.Kept(f, "kept", "key 2")

@@ -590,10 +590,11 @@ def _run_prepared(
                 return state._replace(curious_mode=cycle >= curious_start)
 
             # the step, its hold and the initialisation come whole from `curio.programs` where
-            # the command keeps them (loaded on threads from here, beside the link's start):
-            # a second start neither traces nor lowers them. Their key: all they close over
-            # besides curio's code (the config, the seed's key, the cycle the curiosity starts)
-            # and the observation's shapes (the model's sensors, the camera's size)
+            # the command keeps them (loaded on threads from here, while the log and the loop
+            # are built and the first frames awaited): a second start neither traces nor lowers
+            # them. Their key: all they close over besides curio's code (the config, the seed's
+            # key, the cycle the curiosity starts) and the observation's shapes (the model's
+            # sensors, the camera's size)
             kept = repr((model, config.agent, rc.seed, curious_start, tuple(cam.size or size)))
             kept_jit = functools.partial(programs.Kept, key=kept, background=False)
             step = make_step(
@@ -669,8 +670,8 @@ def _run_prepared(
         loop.warm()
         # seed B's step is a function around its Kept program (make_step's advance)
         steps = (init, step, getattr(step, "jitted", None), extra["not_taken"])
-        kept = [f for f in steps if isinstance(f, programs.Kept)]
-        if kept and all(f.whole for f in kept):
+        kept_programs = [f for f in steps if isinstance(f, programs.Kept)]
+        if kept_programs and all(f.whole for f in kept_programs):
             how = "loaded whole from the store of programs"
         else:
             how = "from the compilation cache where it held them"

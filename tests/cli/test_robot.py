@@ -171,12 +171,15 @@ def test_a_second_start_loads_the_agents_programs_whole_and_drives(tmp_path):
     its cache), the first start keeps seed A's step, hold and initialisation, and the second
     loads all three (a load marks the file used) and drives as the first did."""
     env = {**os.environ, "CURIO_PROGRAMS": "1"}
-    # the suite's persistent cache, so that its programs load; the whole programs go to a store
-    # of this test's own, beside a cache directory named for it (`curio.compile_cache`)
+    # the suite's persistent cache, so that its programs load; the whole programs then go beside
+    # it (`curio.compile_cache`), a store no other test keeps programs in: any robot programs a
+    # session before left there (CURIO_TEST_JAX_CACHE_DIR set by hand) are removed first
     env["JAX_COMPILATION_CACHE_DIR"] = os.environ.get("CURIO_TEST_JAX_CACHE_DIR") or str(
         tmp_path / "jax"
     )
     store = pathlib.Path(env["JAX_COMPILATION_CACHE_DIR"]) / "curio-programs"
+    for stale in store.glob("robot-*.program"):
+        stale.unlink()
     command = [sys.executable, "-m", "curio.cli", "robot", "--port", "fake", "--duration", "0.5"]
     runs = []
     for name in ("first", "second"):
@@ -196,7 +199,10 @@ def test_a_second_start_loads_the_agents_programs_whole_and_drives(tmp_path):
             assert [p.name.split("-")[1] for p in kept] == ["hold", "init", "step"]
             for path in kept:
                 os.utime(path, (0, 0))
+            inodes = [p.stat().st_ino for p in kept]
         assert json.loads((out / "metrics.json").read_text())["cycles"] > 0
     assert "loaded whole from the store of programs" not in runs[0]
     assert "loaded whole from the store of programs" in runs[1]
-    assert all(path.stat().st_mtime > 0 for path in kept)  # loaded, not compiled again
+    # loaded (a load marks the file used), not compiled and written again (a new file)
+    assert all(path.stat().st_mtime > 0 for path in kept)
+    assert [p.stat().st_ino for p in kept] == inodes
