@@ -453,6 +453,8 @@ def _write(v0, vectors: dict, g):
 
 # rows of at most this many numbers are summed with a gather, longer ones with a loop
 _SMALL_ROW = int(os.environ.get("CURIO_FAST_HORDE_SMALL_ROW", 8192))
+# and the loop sums this many rows a trip
+_ROWS_PER_TRIP = int(os.environ.get("CURIO_FAST_HORDE_ROWS_PER_TRIP", 8))
 
 
 def _row_sums(v0, idx, idx_next):
@@ -460,8 +462,8 @@ def _row_sums(v0, idx, idx_next):
     and e₀ at xₜ₊₁ ([2, G, B]).
 
 
-    A loop of m contiguous row additions: XLA's CPU gather of the same rows followed by a sum
-    is some 50 times slower at 10⁴ GVFs. Indices are clamped into [0, n).
+    A loop of m contiguous row additions, k = 8 a trip: XLA's CPU gather of the same rows
+    followed by a sum is some 50 times slower at 10⁴ GVFs. Indices are clamped into [0, n).
     """
 
     _, G, _, B = v0.shape
@@ -469,16 +471,34 @@ def _row_sums(v0, idx, idx_next):
         rows, rows_next = v0[idx], v0[idx_next, :, :2]
         return jnp.moveaxis(jnp.sum(rows, 0), 1, 0), jnp.moveaxis(jnp.sum(rows_next, 0), 1, 0)
 
-    def body(i, sums):
-        a, b = sums
-        row = jax.lax.dynamic_index_in_dim(v0, idx[i], 0, keepdims=False)  # [G, 4, B]
+    def rows(i):  # row i at xₜ, [G, 4, B], and w₀ and e₀ of row i at xₜ₊₁, [G, 2, B]
+        row = jax.lax.dynamic_index_in_dim(v0, idx[i], 0, keepdims=False)
         start = idx_next[i]
         zero = jnp.zeros((), start.dtype)
-        nxt = jax.lax.dynamic_slice(v0, (start, zero, zero, zero), (1, G, 2, B))[0]
-        return a + row, b + nxt
+        return row, jax.lax.dynamic_slice(v0, (start, zero, zero, zero), (1, G, 2, B))[0]
 
-    zero = jnp.zeros((G, 4, B), v0.dtype), jnp.zeros((G, 2, B), v0.dtype)
-    a, b = jax.lax.fori_loop(0, idx.shape[0], body, zero)
+    m = idx.shape[0]
+    k = max(1, min(_ROWS_PER_TRIP, m))
+    trips = -(-m // k)
+
+    def body(trip, sums):
+        # k rows summed first, then added to the sums: one pass over the sums a trip, where
+        # a row a trip (or the loop unrolled, which chains the additions) reads and writes
+        # them once a row; the last trip's rows past m count 0
+        a, b = sums[0], sums[1]
+        ra = rb = None
+        for j in range(k):
+            i = trip * k + j
+            row, nxt = rows(jnp.minimum(i, m - 1))
+            if (trips * k > m) and j >= m - (trips - 1) * k:
+                keep = i < m
+                row, nxt = jnp.where(keep, row, 0), jnp.where(keep, nxt, 0)
+            ra = row if ra is None else ra + row
+            rb = nxt if rb is None else rb + nxt
+        return a + ra, b + rb
+
+    sums = jnp.zeros((G, 4, B), v0.dtype), jnp.zeros((G, 2, B), v0.dtype)
+    a, b = jax.lax.fori_loop(0, trips, body, sums)
     return jnp.moveaxis(a, 1, 0), jnp.moveaxis(b, 1, 0)
 
 

@@ -209,6 +209,29 @@ def test_a_window_of_one_and_windows_longer_than_the_group():
         np.testing.assert_allclose(got.delta, want.delta, rtol=2e-4, atol=2e-4 * _scale(want.delta))
 
 
+@pytest.mark.parametrize("per_trip", [1, 3, 8])
+@pytest.mark.parametrize("m", [1, 5, 16, 21])
+def test_the_row_sums_loop_sums_every_active_row_once(monkeypatch, per_trip, m):
+    """The loop that sums v0's active rows (long rows; k a trip, the last trip's rows past m
+    counting 0) and the gather (short rows) give the rows' sums, a repeated index twice."""
+    from curio.core import fast_horde
+
+    rng = np.random.default_rng(m * 10 + per_trip)
+    n, G, B = 30, 3, 5
+    v0 = rng.normal(size=(n, G, 4, B)).astype(np.float32)
+    idx = rng.integers(0, n, m).astype(np.int32)
+    idx_next = rng.integers(0, n, m).astype(np.int32)
+    idx[-1] = idx[0]  # a repeated index
+    want = v0[idx].sum(0).transpose(1, 0, 2), v0[idx_next, :, :2].sum(0).transpose(1, 0, 2)
+    monkeypatch.setattr(fast_horde, "_ROWS_PER_TRIP", per_trip)
+    for small_row in (0, 10**9):  # the loop, then the gather
+        monkeypatch.setattr(fast_horde, "_SMALL_ROW", small_row)
+        # not jitted: jax.jit would keep the trace of the first settings for the others
+        got = fast_horde._row_sums(jnp.asarray(v0), jnp.asarray(idx), jnp.asarray(idx_next))
+        for g, w in zip(got, want, strict=True):
+            np.testing.assert_allclose(np.asarray(g), w, rtol=1e-5, atol=1e-5)
+
+
 def test_second_call_compiles_nothing():
     step = jax.tree.map(lambda v: v[0], typed(make_stream(1, stochastic=True), jnp.float32))
     later = jax.tree.map(lambda v: v[1], typed(make_stream(2, stochastic=True), jnp.float32))
