@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import contextlib
 import os
+import pathlib
+import subprocess
+import sys
 
 import hypothesis
 import jax
@@ -13,6 +16,7 @@ import numpy as np
 import pytest
 
 _COMPILE_EVENT = "/jax/core/compile/backend_compile_duration"
+ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 SLOW = bool(os.environ.get("CURIO_SLOW"))
 
@@ -22,6 +26,21 @@ long_form = pytest.mark.skipif(not SLOW, reason="set CURIO_SLOW=1 (CI time)")
 
 # XLA's older elemental emitters, which the suite compiles with (conftest.py): faster compiles
 TEST_EMITTERS = "--xla_cpu_use_fusion_emitters=false"
+
+
+def run_curio(args, *, env=None, timeout: float = 300) -> str:
+    """`python -m curio.cli ARGS` from the repository root, which must exit 0 (else the test
+    fails with its stderr's end); returns its stderr."""
+    proc = subprocess.run(
+        [sys.executable, "-m", "curio.cli", *map(str, args)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env=env,
+        timeout=timeout,
+    )
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    return proc.stderr
 
 
 def shipped_codegen(environ=None) -> dict[str, str]:

@@ -26,6 +26,25 @@ def store(tmp_path):
     programs.enable(before)
 
 
+@pytest.fixture
+def store_off():
+    before = programs.directory()
+    programs.enable(None)
+    yield
+    programs.enable(before)
+
+
+def _counting():
+    """A function computing `_f`, and the list it appends to each time it is traced."""
+    traced = []
+
+    def f(x, y):
+        traced.append(1)
+        return _f(x, y)
+
+    return f, traced
+
+
 def _keep(name, key, lower):
     """load_or_compile, and the save it may leave to a background thread done (the session's
     persistent cache may already hold the program)."""
@@ -44,12 +63,7 @@ def _args():
 
 def test_a_program_kept_loads_whole_and_computes_the_same(store):
     x, y = _args()
-    traced = []
-
-    def f(x, y):
-        traced.append(1)
-        return _f(x, y)
-
+    f, traced = _counting()
     jitted = jax.jit(f)
     first = _keep("t", "key 1", lambda: jitted.lower(x, y))
     assert len(traced) == 1 and len(list(store.glob("t-*.program"))) == 1
@@ -99,26 +113,16 @@ def test_the_store_keeps_the_most_recently_used_programs(store, monkeypatch):
     assert programs.load("t", "b") is not None and programs.load("t", "c") is not None
 
 
-def test_with_the_store_off_a_program_is_compiled_and_nothing_written(tmp_path):
-    before = programs.directory()
-    programs.enable(None)
-    try:
-        x, y = _args()
-        p = programs.load_or_compile("t", "k", lambda: jax.jit(_f).lower(x, y))
-        np.testing.assert_array_equal(np.asarray(p(x, y)[1]), np.asarray(jax.jit(_f)(x, y)[1]))
-        assert programs.load("t", "k") is None
-    finally:
-        programs.enable(before)
+def test_with_the_store_off_a_program_is_compiled_and_nothing_written(store_off):
+    x, y = _args()
+    p = programs.load_or_compile("t", "k", lambda: jax.jit(_f).lower(x, y))
+    np.testing.assert_array_equal(np.asarray(p(x, y)[1]), np.asarray(jax.jit(_f)(x, y)[1]))
+    assert programs.load("t", "k") is None
 
 
 def test_kept_loads_its_program_whole_on_a_second_start_and_computes_the_same(store):
     x, y = _args()
-    traced = []
-
-    def f(x, y):
-        traced.append(1)
-        return _f(x, y)
-
+    f, traced = _counting()
     first = programs.Kept(f, "kept", "key 1")
     a = first(x, y)
     programs.wait_for_background()
@@ -148,18 +152,13 @@ def test_kept_loads_its_program_whole_on_a_second_start_and_computes_the_same(st
         programs.Kept(f, "a/b", "key 1")
 
 
-def test_kept_with_the_store_off_is_jax_jit(tmp_path):
-    before = programs.directory()
-    programs.enable(None)
-    try:
-        kept = programs.Kept(_f, "kept", "key 1")
-        for u, w in zip(kept(*_args()), jax.jit(_f)(*_args()), strict=True):
-            np.testing.assert_array_equal(np.asarray(u), np.asarray(w))
-        assert kept.whole is False
-        with pytest.raises(ValueError, match="letters, digits"):
-            programs.Kept(_f, "a/b", "key 1")
-    finally:
-        programs.enable(before)
+def test_kept_with_the_store_off_is_jax_jit(store_off):
+    kept = programs.Kept(_f, "kept", "key 1")
+    for u, w in zip(kept(*_args()), jax.jit(_f)(*_args()), strict=True):
+        np.testing.assert_array_equal(np.asarray(u), np.asarray(w))
+    assert kept.whole is False
+    with pytest.raises(ValueError, match="letters, digits"):
+        programs.Kept(_f, "a/b", "key 1")
 
 
 def test_the_command_puts_programs_beside_its_cache_unless_told_not_to(tmp_path):

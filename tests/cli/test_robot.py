@@ -14,6 +14,7 @@ import pytest
 
 from curio import cli as curio_cli
 from curio.robot import session
+from tests.helpers import run_curio
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 
@@ -180,20 +181,11 @@ def test_a_second_start_loads_the_agents_programs_whole_and_drives(tmp_path):
     store = pathlib.Path(env["JAX_COMPILATION_CACHE_DIR"]) / "curio-programs"
     for stale in store.glob("robot-*.program"):
         stale.unlink()
-    command = [sys.executable, "-m", "curio.cli", "robot", "--port", "fake", "--duration", "0.5"]
     runs = []
     for name in ("first", "second"):
         out = tmp_path / name
-        proc = subprocess.run(
-            [*command, "--out", str(out), "--quiet"],
-            capture_output=True,
-            text=True,
-            cwd=ROOT,
-            env=env,
-            timeout=300,
-        )
-        assert proc.returncode == 0, proc.stderr[-4000:]
-        runs.append(proc.stderr)
+        args = ["robot", "--port", "fake", "--duration", "0.5", "--out", out, "--quiet"]
+        runs.append(run_curio(args, env=env))
         if name == "first":
             kept = sorted(store.glob("robot-*.program"))
             assert [p.name.split("-")[1] for p in kept] == ["hold", "init", "step"]

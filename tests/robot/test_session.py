@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from curio.robot import session
-from tests.helpers import shipped_codegen
+from tests.helpers import long_form, run_curio, shipped_codegen
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 CONFIG = ROOT / "configs" / "robot_create.toml"
@@ -330,27 +330,18 @@ class _Terminal:
         pass
 
 
-@pytest.mark.skipif(not os.environ.get("CURIO_SLOW"), reason="set CURIO_SLOW=1 (two starts)")
+@long_form
 def test_seed_bs_step_and_hold_load_whole_on_a_second_start(tmp_path):
     """Seed B's kept programs (`curio.programs.Kept` around `RoomsAgent.cycle` and its hold):
     the first start keeps them in a store of its own, the second loads both and drives.
     tests/cli/test_robot.py holds seed A's the same way in the short suite."""
     _rooms_run(tmp_path / "rooms")
     env = {**os.environ, "CURIO_PROGRAMS": "1", "JAX_COMPILATION_CACHE_DIR": str(tmp_path / "jax")}
-    command = [sys.executable, "-m", "curio.cli", "robot", "--port", "fake", "--agent", "rooms"]
-    command += ["--run", str(tmp_path / "rooms"), "--duration", "1", "--quiet"]
-    stderr = []
-    for name in ("first", "second"):
-        proc = subprocess.run(
-            [*command, "--out", str(tmp_path / name)],
-            capture_output=True,
-            text=True,
-            cwd=ROOT,
-            env=env,
-            timeout=400,
-        )
-        assert proc.returncode == 0, proc.stderr[-4000:]
-        stderr.append(proc.stderr)
+    args = ["robot", "--port", "fake", "--agent", "rooms", "--run", tmp_path / "rooms"]
+    args += ["--duration", "1", "--quiet"]
+    stderr = [
+        run_curio([*args, "--out", tmp_path / n], env=env, timeout=400) for n in ("first", "second")
+    ]
     kept = sorted((tmp_path / "jax" / "curio-programs").glob("robot-rooms-*.program"))
     assert [p.name.split("-")[2] for p in kept] == ["hold", "step"]
     assert "loaded whole from the store of programs" not in stderr[0]
