@@ -47,8 +47,8 @@ def coverage(poses: np.ndarray, cell: float) -> np.ndarray:
 def one_seed(run: pathlib.Path, cell: float) -> dict:
     config = rooms.with_world_speeds(rooms.load_config(run / "config.toml"))
     setup = rooms.make_setup(config)
-    k_init = jax.random.split(jax.random.key(config.seed), 6)[1]
-    k_eval = jax.random.split(jax.random.key(config.seed), 6)[5]
+    # the run's keys as `curio rooms` splits them: demo, init, model, imitation, curious, eval
+    _, k_init, _, _, _, k_eval = jax.random.split(jax.random.key(config.seed), 6)
     fresh = setup.learner.init(k_init)
     # step 1 holds every trained policy of the run's list (`curio rooms` saves them all)
     trained = [n for n in config.evaluation.policies if n not in ("random", "demonstrator")]
