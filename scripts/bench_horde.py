@@ -48,6 +48,7 @@ from curio.reference.gtd import gtd_update
 METHODS = ("numpy_reference", "numpy_vectorised", "jax_dense_vmap", "horde", "fast_horde")
 SWEEP = [(1600, 100, m) for m in (100, 1000, 10000)] + [(6065, 457, m) for m in (100, 1000, 6000)]
 WINDOW = None  # the fast horde's window: its default (fast_horde.default_window); --window sets it
+CARRY = True  # whether the fast horde carries a stream's sums at xₜ₊₁ on (--no-carry: not)
 LAM, GAMMA, POOL = 0.9, 0.95, 8
 # the per-step numbers every GVF of every path is updated with, so all time the same problem
 _TRANSITION = dict(cumulant=1.0, gamma=GAMMA, gamma_next=GAMMA, rho=1.0, lam=LAM)
@@ -203,17 +204,20 @@ def fast_moved_bytes(fast: FastHorde, n: int, m: int) -> float:
     """Bytes one fast-horde step reads and writes, counted from its algorithm (float32).
 
     Per step, with M GVFs padded to Mp in G slices: the row sums read m rows of 4 vectors at
-    xₜ and of 2 at xₜ₊₁ (6·m·Mp numbers); the slice materialised is read, its pending terms
-    written and read, and it is written back (16·n·Mp/G); the coefficient matrices [2G, 4, Mp]
-    are read about 3.5 times (ring products and updates, 28·G·Mp); ~30 per-GVF scalars.
+    xₜ₊₁ (4·m·Mp numbers; the bench's steps are a stream, so those at xₜ are the last step's),
+    or without `carry` m rows of 4 at xₜ and of 2 at xₜ₊₁ (6·m·Mp); the slice materialised is
+    read, its pending terms written and read, and it is written back (16·n·Mp/G); the
+    coefficient matrices [2G, 4, Mp] are read about 3.5 times (ring products and updates,
+    28·G·Mp); ~30 per-GVF scalars.
     """
     lay = fast._layouts[0]
     G, mp = lay.slices, lay.slices * lay.per_slice
-    return 4.0 * mp * (6 * m + 16 * n / G + 28 * G + 30)
+    rows = 4 if fast.carry else 6
+    return 4.0 * mp * (rows * m + 16 * n / G + 28 * G + 30)
 
 
 def bench_fast_horde(n, m, gvfs, steps, warmup):
-    fast = FastHorde(_spec(n, m, gvfs), window=WINDOW)
+    fast = FastHorde(_spec(n, m, gvfs), window=WINDOW, carry=CARRY)
     # warm up over two windows, so every slice has been rewritten (its pages touched) before timing
     times = _time_horde(fast, n, m, steps, max(warmup, 2 * fast._layouts[0].slices))
     return times, fast.bytes_per_gvf(), fast_moved_bytes(fast, n, m)
@@ -310,6 +314,11 @@ def main(argv=None) -> int:
         "--window", type=int, default=None, help="the fast horde's window W (default: its own)"
     )
     parser.add_argument(
+        "--no-carry",
+        action="store_true",
+        help="the fast horde sums v0's rows at xₜ every step (FastHorde(carry=False))",
+    )
+    parser.add_argument(
         "--hold-memory",
         action="store_true",
         help="keep freed memory for reuse (curio.memory.hold_freed_memory) before JAX starts",
@@ -332,6 +341,7 @@ def main(argv=None) -> int:
     if args.window is not None and args.window < 1:
         parser.error("--window must be at least 1")
     globals()["WINDOW"] = args.window
+    globals()["CARRY"] = not args.no_carry
     from curio import memory
 
     if args.hold_memory and not memory.held() and not memory.hold_freed_memory():

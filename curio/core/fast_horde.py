@@ -12,7 +12,9 @@ coefficients and uⱼ are the shared binary feature vectors of the last steps (a
 slots: xₜ and xₜ₊₁ of each of the last W steps). A step then needs only
 
 - gathers of v₀, e₀ and d₀ at the m active indices (wᵀxₜ, wᵀxₜ₊₁, hᵀxₜ, ...), laid out
-  feature-major so that each gather reads m contiguous rows;
+  feature-major so that each gather reads m contiguous rows; in a stream (xₜ the last step's
+  xₜ₊₁) the sums at xₜ are the last step's at xₜ₊₁, kept (`carry`), so only those at xₜ₊₁ are
+  read;
 - the overlaps uⱼᵀxₜ of the ring with the new features (2·W numbers shared by all GVFs) and one
   product of them with each coefficient matrix;
 - the scalars eₜ₋₁ᵀhₜ, ‖eₜ₋₁‖², ⟨δe⟩ₜᵀeₜ₋₁ and ⟨δe⟩ₜᵀhₜ (the MSPBE), kept up to date by
@@ -90,6 +92,10 @@ class FastGroupState(NamedTuple):
       diverged: bool [G, B], sticky; params: GroupParams, each [G, B].
       t: steps taken, int32 []: step t materialises slice t mod G and writes slots 2(t mod G)
         and 2(t mod G) + 1.
+      next_sums: Σ of v0's rows at the last step's xₜ₊₁, all four vectors, [4, G, B], as v0
+        stands now (its restarted slice summed from its new vectors): the next step's sums at
+        xₜ in a stream. next_idx: that xₜ₊₁, int32 [m] (−1 before the first step).
+        next_ok: bool [], whether next_sums holds them (the last step carried them).
     """
 
     v0: jax.Array
@@ -106,6 +112,9 @@ class FastGroupState(NamedTuple):
     diverged: jax.Array
     params: GroupParams
     t: jax.Array
+    next_sums: jax.Array
+    next_idx: jax.Array
+    next_ok: jax.Array
 
 
 class FastHordeState(NamedTuple):
@@ -133,11 +142,20 @@ class FastHorde:
         fewer than W GVFs uses a window of its size.
       shards: the GVFs of each slice are padded to a multiple of this, so the learner axis can
         be split evenly over that many devices (see `shard`).
+      carry: keep each step's sums of v₀ at xₜ₊₁ for the next step, which in a stream (its xₜ
+        the last step's xₜ₊₁, as on a robot or a replayed log) then reads the active rows of
+        four vectors instead of six. Steps that do not follow each other are checked for and
+        summed as without it. The outputs are the same either way, to the rounding in which
+        XLA may compute two programs' reductions apart. False: sum afresh every step.
 
     The object is hashable and holds no arrays: `jax.jit(fast.update)` compiles once per horde.
     """
 
-    def __init__(self, spec: HordeSpec, *, window: int | None = None, shards: int = 1):
+    def __init__(
+        self, spec: HordeSpec, *, window: int | None = None, shards: int = 1, carry: bool = True
+    ):
+        if not isinstance(carry, bool):
+            raise ValueError(f"carry: expected True or False, got {carry!r}")
         if window is not None and (not isinstance(window, int) or window < 1):
             raise ValueError(f"window: expected None or an int >= 1 (steps), got {window!r}")
         if not isinstance(shards, int) or shards < 1:
@@ -146,6 +164,7 @@ class FastHorde:
         self.spec = spec
         self.window = window
         self.shards = shards
+        self.carry = carry
         layouts = []
         for g in self.horde.groups:
             size = len(g.questions)
@@ -173,7 +192,7 @@ class FastHorde:
         total = 0
         for g, lay in zip(self.groups, self._layouts, strict=True):
             slots = 2 * lay.slices
-            per = (4 * g.num_features + 4 * slots + 20) * item
+            per = (4 * g.num_features + 4 * slots + 24) * item
             total += per * lay.slices * lay.per_slice + slots * g.num_features * item
         return total / self.num_gvfs
 
@@ -227,6 +246,9 @@ class FastHorde:
                     diverged=jnp.zeros((G, B), bool),
                     params=params,
                     t=jnp.zeros((), jnp.int32),
+                    next_sums=zeros(4, G, B),
+                    next_idx=jnp.full((g.num_active,), -1, jnp.int32),
+                    next_ok=jnp.zeros((), bool),
                 )
             )
         return FastHordeState(groups=tuple(groups))
@@ -255,17 +277,22 @@ class FastHorde:
         for g, lay, gs in zip(self.groups, self._layouts, state.groups, strict=True):
             dtype = gs.v0.dtype
             restarted, g_new, v_new = _restart(gs)
+            idx_next = jnp.asarray(x_next[g.name], jnp.int32)
             new, out = _step(
                 restarted,
                 old=gs,
                 idx=jnp.asarray(x[g.name], jnp.int32),
-                idx_next=jnp.asarray(x_next[g.name], jnp.int32),
+                idx_next=idx_next,
                 signals=jnp.asarray(signals, dtype),
                 signals_next=jnp.asarray(signals_next, dtype),
                 pi_a=jnp.asarray(pi, dtype)[:, jnp.asarray(action, jnp.int32)],
                 mu=jnp.asarray(mu, dtype),
                 spec=spec,
+                carry=self.carry,
             )
+            if self.carry:  # the restarted slice's sums at xₜ₊₁ from its new vectors
+                fixed = _slice_sums(gs.v0, v_new, idx_next)
+                new = new._replace(next_sums=_set(new.next_sums, fixed, g_new, 1))
             # the only write to the big array, after every read of it: the barrier keeps XLA
             # from fusing those reads past the write, which would make it copy the array
             v0, v_new, new, out = jax.lax.optimization_barrier((gs.v0, v_new, new, out))
@@ -338,6 +365,7 @@ class FastHorde:
                 surprise=jax.tree.map(clear, fs.surprise),
                 weight=clear(fs.weight),
                 diverged=clear(fs.diverged, False),
+                next_sums=clear(fs.next_sums),
             )
             groups.append(fs)
         return FastHordeState(groups=tuple(groups))
@@ -346,7 +374,8 @@ class FastHorde:
         """The `NamedSharding` of every array of this horde's state on `mesh`.
 
         Every per-GVF array is split along its GVF axis (the last one: the GVFs of a slice);
-        the ring of shared features and the step counter are replicated. With it a state too
+        the ring of shared features, the last step's indices and the step counter are
+        replicated. With it a state too
         big for one device is made where it lives:
 
             state = jax.jit(fast.init, out_shardings=fast.shardings(mesh))()
@@ -379,8 +408,9 @@ class FastHorde:
 
         groups = []
         for fs in shapes.groups:
-            placed = jax.tree.map(split, fs._replace(ring=None, t=None))
-            groups.append(placed._replace(ring=replicated, t=replicated))
+            shared = dict.fromkeys(("ring", "t", "next_idx", "next_ok"))
+            placed = jax.tree.map(split, fs._replace(**shared))
+            groups.append(placed._replace(**dict.fromkeys(shared, replicated)))
         return FastHordeState(groups=tuple(groups))
 
     def shard(self, state: FastHordeState, mesh, axis: str = "gvf") -> FastHordeState:
@@ -457,49 +487,97 @@ _SMALL_ROW = int(os.environ.get("CURIO_FAST_HORDE_SMALL_ROW", 8192))
 _ROWS_PER_TRIP = int(os.environ.get("CURIO_FAST_HORDE_ROWS_PER_TRIP", 8))
 
 
-def _row_sums(v0, idx, idx_next):
-    """Σ over the active indices of v0's rows: all four vectors at xₜ ([4, G, B]), and w₀
-    and e₀ at xₜ₊₁ ([2, G, B]).
+def _loop_sums(read, m: int, sums):
+    """sums + Σᵢ read(i) over i < m, a tuple of arrays each: a loop of k = 8 rows a trip.
 
-
-    A loop of m contiguous row additions, k = 8 a trip: XLA's CPU gather of the same rows
-    followed by a sum is some 50 times slower at 10⁴ GVFs. Indices are clamped into [0, n).
+    The k rows are summed first, then added to the sums: one pass over the sums a trip, where
+    a row a trip (or the loop unrolled, which chains the additions) reads and writes them once
+    a row. The last trip's rows past m count 0. Each element is summed in the same order
+    whatever `read` returns beside it, so the same rows give the same sums to the bit.
     """
-
-    _, G, _, B = v0.shape
-    if G * 4 * B <= _SMALL_ROW:  # short rows: XLA's gather beats a loop's per-row overhead
-        rows, rows_next = v0[idx], v0[idx_next, :, :2]
-        return jnp.moveaxis(jnp.sum(rows, 0), 1, 0), jnp.moveaxis(jnp.sum(rows_next, 0), 1, 0)
-
-    def rows(i):  # row i at xₜ, [G, 4, B], and w₀ and e₀ of row i at xₜ₊₁, [G, 2, B]
-        row = jax.lax.dynamic_index_in_dim(v0, idx[i], 0, keepdims=False)
-        start = idx_next[i]
-        zero = jnp.zeros((), start.dtype)
-        return row, jax.lax.dynamic_slice(v0, (start, zero, zero, zero), (1, G, 2, B))[0]
-
-    m = idx.shape[0]
     k = max(1, min(_ROWS_PER_TRIP, m))
     trips = -(-m // k)
 
     def body(trip, sums):
-        # k rows summed first, then added to the sums: one pass over the sums a trip, where
-        # a row a trip (or the loop unrolled, which chains the additions) reads and writes
-        # them once a row; the last trip's rows past m count 0
-        a, b = sums[0], sums[1]
-        ra = rb = None
+        acc = None
         for j in range(k):
             i = trip * k + j
-            row, nxt = rows(jnp.minimum(i, m - 1))
+            rows = read(jnp.minimum(i, m - 1))
             if (trips * k > m) and j >= m - (trips - 1) * k:
                 keep = i < m
-                row, nxt = jnp.where(keep, row, 0), jnp.where(keep, nxt, 0)
-            ra = row if ra is None else ra + row
-            rb = nxt if rb is None else rb + nxt
-        return a + ra, b + rb
+                rows = tuple(jnp.where(keep, r, 0) for r in rows)
+            acc = rows if acc is None else tuple(a + r for a, r in zip(acc, rows, strict=True))
+        return tuple(s + a for s, a in zip(sums, acc, strict=True))
 
-    sums = jnp.zeros((G, 4, B), v0.dtype), jnp.zeros((G, 2, B), v0.dtype)
-    a, b = jax.lax.fori_loop(0, trips, body, sums)
-    return jnp.moveaxis(a, 1, 0), jnp.moveaxis(b, 1, 0)
+    return jax.lax.fori_loop(0, trips, body, sums)
+
+
+def _long_rows(v0) -> bool:
+    """Whether v0's rows are summed by `_loop_sums` (long) or by a gather (short)."""
+    _, G, _, B = v0.shape
+    return G * 4 * B > _SMALL_ROW
+
+
+def _row_sums(v0, parts):
+    """Σ over each part's active indices of v0's rows: `parts` is a sequence of (idx [m],
+    the number of leading vectors read: 2 for w₀ and e₀, 4 for all four); one [k, G, B]
+    array a part.
+
+    Long rows: a loop of m contiguous row additions (`_loop_sums`), every part in the same
+    loop; XLA's CPU gather of the same rows followed by a sum is some 50 times slower at 10⁴
+    GVFs. Short rows: that gather, which beats a loop's per-row overhead. Indices are clamped
+    into [0, n).
+    """
+    _, G, _, B = v0.shape
+    if not _long_rows(v0):
+        return tuple(jnp.moveaxis(jnp.sum(v0[idx, :, :k], 0), 1, 0) for idx, k in parts)
+
+    def row(i, k):  # the first k vectors of row i, [G, k, B]
+        if k == 4:
+            return jax.lax.dynamic_index_in_dim(v0, i, 0, keepdims=False)
+        zero = jnp.zeros((), i.dtype)
+        return jax.lax.dynamic_slice(v0, (i, zero, zero, zero), (1, G, k, B))[0]
+
+    def read(i):
+        return tuple(row(idx[i], k) for idx, k in parts)
+
+    sums = tuple(jnp.zeros((G, k, B), v0.dtype) for _, k in parts)
+    sums = _loop_sums(read, parts[0][0].shape[0], sums)
+    return tuple(jnp.moveaxis(a, 1, 0) for a in sums)
+
+
+def _slice_sums(v0, vectors: dict, idx):
+    """Σ over idx of the rows of one slice's vectors (each [n, B]), [4, B]: the sums
+    `_row_sums` would give for that slice, to the bit, once they are written into v0."""
+    if not _long_rows(v0):
+        return jnp.stack([jnp.sum(vectors[k][idx], 0) for k in range(4)])
+
+    def read(i):
+        return tuple(jax.lax.dynamic_index_in_dim(vectors[k], idx[i], 0, False) for k in range(4))
+
+    B = vectors[0].shape[1]
+    sums = tuple(jnp.zeros((B,), v0.dtype) for _ in range(4))
+    return jnp.stack(_loop_sums(read, idx.shape[0], sums))
+
+
+def _stream_sums(fs: FastGroupState, idx, idx_next, *, carry: bool):
+    """v0's row sums at xₜ and xₜ₊₁, each [4, G, B] (at xₜ₊₁ only w₀ and e₀ unless `carry`).
+
+    With `carry`, all four vectors are summed at xₜ₊₁, to be kept for the next step; in a
+    stream (xₜ is the last step's xₜ₊₁) the sums at xₜ are the last step's sums at xₜ₊₁
+    (`fs.next_sums`, its restarted slice summed anew), so the step reads m rows of four
+    vectors where it would read m rows of six. The first step, and transitions that do not
+    follow each other, sum at xₜ as well.
+    """
+    if not carry:
+        x, xn = _row_sums(fs.v0, ((idx, 4), (idx_next, 2)))
+        return x, jnp.concatenate([xn, jnp.zeros_like(xn)])
+    (xn,) = _row_sums(fs.v0, ((idx_next, 4),))
+    follows = fs.next_ok & jnp.all(idx == fs.next_idx)
+    x = jax.lax.cond(
+        follows, lambda v0, s: s, lambda v0, s: _row_sums(v0, ((idx, 4),))[0], fs.v0, fs.next_sums
+    )
+    return x, xn
 
 
 def _restart(fs: FastGroupState):
@@ -519,18 +597,32 @@ def _restart(fs: FastGroupState):
     G = fs.v0.shape[1]
     g = fs.t % G
     c = _dyn(fs.c, g, 1)  # [4, B]
+    dd = _dyn(fs.dd, g, 0)
     S, B = fs.C[0].shape[0], fs.C[0].shape[2]
-    v0 = _dyn(fs.v0, g, 1)  # [n, 4, B]
     C_g = jnp.stack([_dyn(a, g, 1) for a in fs.C], axis=1)  # [S, 4, B]
     pending = (fs.ring.T @ C_g.reshape(S, 4 * B)).reshape(-1, 4, B)  # [n, 4, B]
-    e0 = v0[:, _E]
-    # each vector on its own (XLA's CPU fusion of them stacked is several times slower)
-    w = v0[:, _W] + c[None, _W] * e0 + pending[:, _W]
-    e = c[None, _E] * e0 + pending[:, _E]
-    h = v0[:, _H] + c[None, _H] * e0 + pending[:, _H]
-    d = _dyn(fs.dd, g, 0)[None] * v0[:, _D] + c[None, _D] * e0 + pending[:, _D]
-    v = {_W: w, _E: e, _H: h, _D: d}
-    # the exact scalars, from the vectors (the recursions in `_step` carry them between flushes)
+
+    def materialize(k):
+        """Slice k's vectors, each [n, B], k a Python int. XLA's CPU loops read a slice of v0
+        at a traced offset several times slower than at a static one (BENCHMARKS.md), so the
+        step runs one of G such programs, picked by `lax.switch` (at G = 64 that makes the
+        step's compile 2 to 3 times longer)."""
+
+        def slice_k(v0, pending, c, dd):
+            v0 = v0[:, k]  # [n, 4, B]
+            e0 = v0[:, _E]
+            # each vector on its own (XLA's CPU fusion of them stacked is several times slower)
+            w = v0[:, _W] + c[None, _W] * e0 + pending[:, _W]
+            e = c[None, _E] * e0 + pending[:, _E]
+            h = v0[:, _H] + c[None, _H] * e0 + pending[:, _H]
+            d = dd[None] * v0[:, _D] + c[None, _D] * e0 + pending[:, _D]
+            return w, e, h, d
+
+        return slice_k
+
+    w, e, h, d = jax.lax.switch(g, [materialize(k) for k in range(G)], fs.v0, pending, c, dd)
+    # the exact scalars, from the vectors (the recursions in `_step` carry them between
+    # flushes); outside the switch, where they read the vectors it wrote, measured faster
     scalars = jnp.stack(
         [
             jnp.sum(e * h, axis=0),
@@ -539,8 +631,9 @@ def _restart(fs: FastGroupState):
             jnp.sum(d * h, axis=0),
         ]
     )
-    div = _dyn(fs.diverged, g, 0)
     finite = jnp.isfinite(jnp.sum(w, axis=0) + jnp.sum(scalars, axis=0))
+    v = {_W: w, _E: e, _H: h, _D: d}
+    div = _dyn(fs.diverged, g, 0)
     old = jnp.stack([_dyn(a, g, 0) for a in (fs.eh, fs.ee, fs.dexe, fs.mspbe)])
     eh, ee, dexe, mspbe = jnp.where(div[None], old, scalars)  # a diverged learner keeps its own
     c_new = jnp.zeros_like(c).at[_E].set(1.0)
@@ -567,6 +660,7 @@ def _step(
     pi_a,
     mu,
     spec: HordeSpec,
+    carry: bool,
 ):
     """One GTD(λ) step of every GVF of the group, on the deferred representation.
 
@@ -601,7 +695,7 @@ def _step(
     # m rows of v₀ ([4, G, B]) plus the ring's overlaps uⱼᵀx times the coefficients
     o_x = jnp.sum(old.ring[:, idx], axis=1)  # [S]
     o_xn = jnp.sum(old.ring[:, idx_next], axis=1)
-    v0x, v0xn = _row_sums(old.v0, idx, idx_next)
+    v0x, v0xn = _stream_sums(old, idx, idx_next, carry=carry)
     # one pass over the coefficients for both overlaps and their sum over the slots (whether
     # they are finite), where three passes and a copy of half of them took a third of a step
     # at 10⁵ GVFs (BENCHMARKS.md)
@@ -696,6 +790,9 @@ def _step(
         weight=weight,
         diverged=diverged,
         t=fs.t + 1,
+        next_sums=v0xn,
+        next_idx=idx_next,
+        next_ok=jnp.asarray(carry),
     )
     out = (delta, z, rupee, mspbe_out, prediction, rho, skipped, diverged, p.policy)
     return new, out

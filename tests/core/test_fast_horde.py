@@ -213,7 +213,8 @@ def test_a_window_of_one_and_windows_longer_than_the_group():
 @pytest.mark.parametrize("m", [1, 5, 16, 21])
 def test_the_row_sums_loop_sums_every_active_row_once(monkeypatch, per_trip, m):
     """The loop that sums v0's active rows (long rows; k a trip, the last trip's rows past m
-    counting 0) and the gather (short rows) give the rows' sums, a repeated index twice."""
+    counting 0) and the gather (short rows) give the rows' sums, a repeated index twice; one
+    slice's sums from its own vectors are those of the same rows to the bit."""
     from curio.core import fast_horde
 
     rng = np.random.default_rng(m * 10 + per_trip)
@@ -222,14 +223,62 @@ def test_the_row_sums_loop_sums_every_active_row_once(monkeypatch, per_trip, m):
     idx = rng.integers(0, n, m).astype(np.int32)
     idx_next = rng.integers(0, n, m).astype(np.int32)
     idx[-1] = idx[0]  # a repeated index
-    want = v0[idx].sum(0).transpose(1, 0, 2), v0[idx_next, :, :2].sum(0).transpose(1, 0, 2)
+    want = (
+        v0[idx].sum(0).transpose(1, 0, 2),
+        v0[idx_next, :, :2].sum(0).transpose(1, 0, 2),
+        v0[idx_next].sum(0).transpose(1, 0, 2),
+    )
     monkeypatch.setattr(fast_horde, "_ROWS_PER_TRIP", per_trip)
     for small_row in (0, 10**9):  # the loop, then the gather
         monkeypatch.setattr(fast_horde, "_SMALL_ROW", small_row)
         # not jitted: jax.jit would keep the trace of the first settings for the others
-        got = fast_horde._row_sums(jnp.asarray(v0), jnp.asarray(idx), jnp.asarray(idx_next))
+        parts = ((jnp.asarray(idx), 4), (jnp.asarray(idx_next), 2), (jnp.asarray(idx_next), 4))
+        got = fast_horde._row_sums(jnp.asarray(v0), parts)
         for g, w in zip(got, want, strict=True):
             np.testing.assert_allclose(np.asarray(g), w, rtol=1e-5, atol=1e-5)
+        vectors = {k: jnp.asarray(v0[:, 1, k]) for k in range(4)}
+        one = fast_horde._slice_sums(jnp.asarray(v0), vectors, jnp.asarray(idx_next))
+        if small_row == 0:
+            np.testing.assert_array_equal(np.asarray(one), np.asarray(got[2])[:, 1])
+        else:
+            np.testing.assert_allclose(np.asarray(one), want[2][:, 1], rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("long_rows", [True, False])
+def test_carried_sums_give_the_same_steps_as_summing_afresh(monkeypatch, long_rows):
+    """`carry` (a stream's sums at xₜ₊₁ kept for the next step) changes no output, over a
+    stream broken twice (xₜ not the last step's xₜ₊₁) and reset once, whether the loop or the
+    gather sums the rows. To rounding: the suite's XLA settings round the two programs'
+    reductions apart (by 1 ulp here); a slice's sums not redone after its restart are off by
+    the whole window's updates."""
+    from curio.core import fast_horde
+
+    monkeypatch.setattr(fast_horde, "_SMALL_ROW", 0 if long_rows else 10**9)
+    stream = make_stream(7, stochastic=True)
+    rng = np.random.default_rng(7)
+    for t in (5, 11):  # steps whose xₜ₊₁ is not the next step's xₜ
+        for g, (n, m) in SPEC.features.items():
+            stream["x_next"][g][t] = rng.integers(0, n, m)
+    stream = typed(stream, jnp.float32)
+    which = jnp.asarray(np.arange(FAST.num_gvfs) % 3 == 0)
+    results = {}
+    for carry in (True, False):
+        fast = FastHorde(SPEC, window=WINDOW, carry=carry)
+        update, state, infos = jax.jit(fast.update), fast.init(), []
+        for t in range(T):
+            if t == 17:
+                state = fast.reset(state, which)
+            state, info = update(state, **jax.tree.map(lambda v, t=t: v[t], stream))
+            infos.append(info)
+        assert bool(state.groups[0].next_ok) is carry
+        results[carry] = jax.device_get((infos, fast.to_horde_state(state)))
+    close = AllClose()
+    for got, want in zip(*(jax.tree.leaves(results[c]) for c in (True, False)), strict=True):
+        if np.issubdtype(want.dtype, np.floating):
+            close.add(got, want, rtol=1e-5, atol=1e-5 * _scale(want))
+        else:
+            np.testing.assert_array_equal(got, want)
+    close.check()
 
 
 def test_second_call_compiles_nothing():
@@ -319,6 +368,8 @@ def test_bad_arguments():
         FastHorde(SPEC, window=0)
     with pytest.raises(ValueError, match="shards"):
         FastHorde(SPEC, shards=0)
+    with pytest.raises(ValueError, match="carry"):
+        FastHorde(SPEC, carry=1)
     step = jax.tree.map(lambda v: v[0], typed(make_stream(1, stochastic=True), jnp.float32))
     with pytest.raises(ValueError, match="mu"):
         FAST.update(FAST.init(), **{**step, "mu": jnp.float32(0.0)})
