@@ -737,13 +737,7 @@ def _step(
     # the trace: eₜ = dₑ·eₜ₋₁ + ρₑ·xₜ (cut when skipped, frozen when diverged)
     d_e = jnp.where(learn, decay, jnp.where(skipped, zero, 1.0))
     r_e = jnp.where(learn, rho, zero)
-    # slice g's ring coefficients start afresh (zero) with this step, in the same pass over each
-    # of the four as the step's update; the slots' terms as selects, so the pass is elementwise
-    # and XLA writes each array in place
-    Cw, Ce, Ch, Cd = (jnp.where(restarted[None], 0.0, a) for a in fs.C)
-    slots = jnp.arange(Ce.shape[0])[:, None, None]
     ce = d_e * ce
-    Ce = d_e[None] * Ce + jnp.where(slots == slot, r_e[None], 0.0)
     ee = d_e * d_e * fs.ee + 2 * d_e * r_e * ex + r_e * r_e * xx
     ex_new = d_e * ex + r_e * xx  # eₜᵀxₜ
     exn_new = d_e * exn + r_e * x_xn  # eₜᵀxₜ₊₁
@@ -755,9 +749,7 @@ def _step(
     a_h = jnp.where(learn, p.beta * delta, zero)
     b_h = jnp.where(learn, -p.beta * hx, zero)
     cw = cw + a_w * ce
-    Cw = Cw + a_w[None] * Ce + jnp.where(slots == slot + 1, b_w[None], 0.0)
     ch = ch + a_h * ce
-    Ch = Ch + a_h[None] * Ce + jnp.where(slots == slot, b_h[None], 0.0)
 
     # RUPEE's ⟨δe⟩ ← (1 − r)⟨δe⟩ + rδ·eₜ with its bias-corrected rate (progress.update)
     weight, rate = engine.progress_rate(fs.weight, learn, decay=spec.progress_decay)
@@ -765,7 +757,20 @@ def _step(
     rd = rate * delta_ok
     dd = (1 - rate) * fs.dd
     cd = (1 - rate) * cd + rd * ce
-    Cd = (1 - rate)[None] * Cd + rd[None] * Ce
+
+    # the ring's coefficients, [S, G, B] each: slice g's start afresh (zero) with this step, in
+    # the same pass over each of the four as the step's update; the slots' terms as selects,
+    # so the pass is elementwise and XLA writes each array in place. The per-GVF factors go
+    # in through a barrier: fused into the pass, XLA would compute each of them again for
+    # every one of the S slots
+    factors = jax.lax.optimization_barrier(jnp.stack([d_e, r_e, a_w, b_w, a_h, b_h, 1 - rate, rd]))
+    f_de, f_re, f_aw, f_bw, f_ah, f_bh, f_keep, f_rd = (factors[i][None] for i in range(8))
+    Cw, Ce, Ch, Cd = (jnp.where(restarted[None], 0.0, a) for a in fs.C)
+    slots = jnp.arange(Ce.shape[0])[:, None, None]
+    Ce = f_de * Ce + jnp.where(slots == slot, f_re, 0.0)
+    Cw = Cw + f_aw * Ce + jnp.where(slots == slot + 1, f_bw, 0.0)
+    Ch = Ch + f_ah * Ce + jnp.where(slots == slot, f_bh, 0.0)
+    Cd = f_keep * Cd + f_rd * Ce
 
     # the scalars, carried to the next step
     eh_next = eh + a_h * ee + b_h * ex_new  # eₜᵀhₜ₊₁
