@@ -94,8 +94,9 @@ class FastGroupState(NamedTuple):
         and 2(t mod G) + 1.
       next_sums: Σ of v0's rows at the last step's xₜ₊₁, all four vectors, [4, G, B], as v0
         stands now (its restarted slice summed from its new vectors): the next step's sums at
-        xₜ in a stream. next_idx: that xₜ₊₁, int32 [m] (−1 before the first step).
-        next_ok: bool [], whether next_sums holds them (the last step carried them).
+        xₜ in a stream. next_idx: that xₜ₊₁, int32 [m]. `init` makes them −1 and zero (the
+        sums of v0's zero rows at any index, so a first step reads them right whatever its
+        indices); without `carry` neither is written or read.
     """
 
     v0: jax.Array
@@ -114,7 +115,6 @@ class FastGroupState(NamedTuple):
     t: jax.Array
     next_sums: jax.Array
     next_idx: jax.Array
-    next_ok: jax.Array
 
 
 class FastHordeState(NamedTuple):
@@ -248,7 +248,6 @@ class FastHorde:
                     t=jnp.zeros((), jnp.int32),
                     next_sums=zeros(4, G, B),
                     next_idx=jnp.full((g.num_active,), -1, jnp.int32),
-                    next_ok=jnp.zeros((), bool),
                 )
             )
         return FastHordeState(groups=tuple(groups))
@@ -408,7 +407,7 @@ class FastHorde:
 
         groups = []
         for fs in shapes.groups:
-            shared = dict.fromkeys(("ring", "t", "next_idx", "next_ok"))
+            shared = dict.fromkeys(("ring", "t", "next_idx"))
             placed = jax.tree.map(split, fs._replace(**shared))
             groups.append(placed._replace(**dict.fromkeys(shared, replicated)))
         return FastHordeState(groups=tuple(groups))
@@ -561,7 +560,7 @@ def _slice_sums(v0, vectors: dict, idx):
 
 
 def _stream_sums(fs: FastGroupState, idx, idx_next, *, carry: bool):
-    """v0's row sums at xₜ and xₜ₊₁, each [4, G, B] (at xₜ₊₁ only w₀ and e₀ unless `carry`).
+    """v0's row sums at xₜ ([4, G, B]) and xₜ₊₁ (only w₀ and e₀, [2, G, B], unless `carry`).
 
     With `carry`, all four vectors are summed at xₜ₊₁, to be kept for the next step; in a
     stream (xₜ is the last step's xₜ₊₁) the sums at xₜ are the last step's sums at xₜ₊₁
@@ -570,10 +569,9 @@ def _stream_sums(fs: FastGroupState, idx, idx_next, *, carry: bool):
     follow each other, sum at xₜ as well.
     """
     if not carry:
-        x, xn = _row_sums(fs.v0, ((idx, 4), (idx_next, 2)))
-        return x, jnp.concatenate([xn, jnp.zeros_like(xn)])
+        return _row_sums(fs.v0, ((idx, 4), (idx_next, 2)))
     (xn,) = _row_sums(fs.v0, ((idx_next, 4),))
-    follows = fs.next_ok & jnp.all(idx == fs.next_idx)
+    follows = jnp.all(idx == fs.next_idx)
     x = jax.lax.cond(
         follows, lambda v0, s: s, lambda v0, s: _row_sums(v0, ((idx, 4),))[0], fs.v0, fs.next_sums
     )
@@ -605,8 +603,8 @@ def _restart(fs: FastGroupState):
     def materialize(k):
         """Slice k's vectors, each [n, B], k a Python int. XLA's CPU loops read a slice of v0
         at a traced offset several times slower than at a static one (BENCHMARKS.md), so the
-        step runs one of G such programs, picked by `lax.switch` (at G = 64 that makes the
-        step's compile 2 to 3 times longer)."""
+        step runs one of G such programs, picked by `lax.switch` (at G = 32 and 64 that makes
+        the step's compile about 3 times longer)."""
 
         def slice_k(v0, pending, c, dd):
             v0 = v0[:, k]  # [n, 4, B]
@@ -795,9 +793,7 @@ def _step(
         weight=weight,
         diverged=diverged,
         t=fs.t + 1,
-        next_sums=v0xn,
-        next_idx=idx_next,
-        next_ok=jnp.asarray(carry),
+        **(dict(next_sums=v0xn, next_idx=idx_next) if carry else {}),
     )
     out = (delta, z, rupee, mspbe_out, prediction, rho, skipped, diverged, p.policy)
     return new, out

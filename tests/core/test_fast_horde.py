@@ -270,7 +270,7 @@ def test_carried_sums_give_the_same_steps_as_summing_afresh(monkeypatch, long_ro
                 state = fast.reset(state, which)
             state, info = update(state, **jax.tree.map(lambda v, t=t: v[t], stream))
             infos.append(info)
-        assert bool(state.groups[0].next_ok) is carry
+        assert bool(jnp.any(state.groups[0].next_sums != 0)) is carry  # it carried, or never
         results[carry] = jax.device_get((infos, fast.to_horde_state(state)))
     close = AllClose()
     for got, want in zip(*(jax.tree.leaves(results[c]) for c in (True, False)), strict=True):
