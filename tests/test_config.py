@@ -10,8 +10,7 @@ import pytest
 
 from curio import cli
 from curio.config import SHIPPED, find_config, parse_toml, read_toml, shipped_configs
-
-ROOT = pathlib.Path(__file__).resolve().parents[1]
+from tests.helpers import ROOT
 
 
 def test_the_shipped_configs_are_in_the_package_and_configs_links_to_them():

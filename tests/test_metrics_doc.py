@@ -3,12 +3,12 @@ it is a sample sd."""
 
 from __future__ import annotations
 
-import pathlib
 import re
 
 import numpy as np
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
+from tests.helpers import ROOT
+
 DOC = (ROOT / "docs" / "metrics.md").read_text()
 NAMED = set(re.findall(r"`([A-Za-z0-9_.<>]+)`", DOC)) | set(re.findall(r'"([a-z0-9_]+)"', DOC))
 

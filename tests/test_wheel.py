@@ -16,8 +16,7 @@ import zipfile
 import pytest
 
 import curio
-
-ROOT = pathlib.Path(__file__).resolve().parents[1]
+from tests.helpers import ROOT
 
 pytestmark = [
     pytest.mark.slow,

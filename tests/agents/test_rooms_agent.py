@@ -4,8 +4,6 @@ swapped in without a recompile, and the pre-trained networks read from a `curio 
 
 from __future__ import annotations
 
-import pathlib
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -21,8 +19,8 @@ from curio.agents.rooms import (
 )
 from curio.models import actions, networks, replay
 from curio.models.learner import LearnerConfig
+from tests.helpers import ROOT
 
-ROOT = pathlib.Path(__file__).resolve().parents[2]
 # small but the networks' own shapes (their convolutions are fixed): 2 cycles a decision, a
 # ring of 4, ε = 0 so the choices are the Q-network's
 CONFIG = RoomsAgentConfig(

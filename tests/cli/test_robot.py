@@ -14,9 +14,7 @@ import pytest
 
 from curio import cli as curio_cli
 from curio.robot import session
-from tests.helpers import run_curio
-
-ROOT = pathlib.Path(__file__).resolve().parents[2]
+from tests.helpers import ROOT, run_curio
 
 
 def test_arguments_are_checked_before_anything_starts(tmp_path, capsys):

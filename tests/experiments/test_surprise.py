@@ -4,15 +4,14 @@ from __future__ import annotations
 
 import json
 import os
-import pathlib
 
 import numpy as np
 import pytest
 
 from curio.experiments import surprise
 from curio.experiments import surprise_metrics as sm
+from tests.helpers import ROOT
 
-ROOT = pathlib.Path(__file__).resolve().parents[2]
 TINY = """
 [run]
 nonreactive_minutes = 0.1   # 200 steps

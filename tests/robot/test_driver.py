@@ -13,7 +13,6 @@ import io
 import json
 import math
 import os
-import pathlib
 import signal
 import subprocess
 import sys
@@ -22,8 +21,8 @@ import time
 import pytest
 
 from curio.robot import driver, fake, oi
+from tests.helpers import ROOT
 
-ROOT = pathlib.Path(__file__).resolve().parents[2]
 AGENT = ROOT / "tests" / "robot" / "driver_agent.py"
 MODEL = oi.MODELS["create2"]
 

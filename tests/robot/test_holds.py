@@ -4,8 +4,6 @@ stop) and not from what it chose."""
 
 from __future__ import annotations
 
-import pathlib
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -16,9 +14,8 @@ from curio.core import behavior
 from curio.robot import oi, session
 from curio.robot.loop import RobotConfig, Watchdog
 from curio.robot.types import Frame, LinkStats, SensorFrame
+from tests.helpers import ROOT
 from tests.robot.test_loop import ClockLink, make_loop
-
-ROOT = pathlib.Path(__file__).resolve().parents[2]
 
 
 class ClockCamera:

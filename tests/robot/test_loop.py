@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import os
-import pathlib
 import signal
 import subprocess
 import sys
@@ -27,8 +26,8 @@ import pytest
 from curio import log
 from curio.robot.loop import Loop, Percentiles, RobotConfig, Schedule, Watchdog, make_step
 from curio.robot.types import Frame, LinkStats, SensorFrame
+from tests.helpers import ROOT
 
-ROOT = pathlib.Path(__file__).resolve().parents[2]
 MODES = {0: "off", 1: "passive", 2: "safe", 3: "full"}
 MODEL = types.SimpleNamespace(name="create2", stream_ids=(7, 23, 35))
 NAMES = {7: "bumps_wheel_drops", 23: "current", 35: "oi_mode"}

@@ -10,7 +10,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import pathlib
 import signal
 import subprocess
 import sys
@@ -20,9 +19,8 @@ import numpy as np
 import pytest
 
 from curio.robot import session
-from tests.helpers import long_form, run_curio, shipped_codegen
+from tests.helpers import ROOT, long_form, run_curio, shipped_codegen
 
-ROOT = pathlib.Path(__file__).resolve().parents[2]
 CONFIG = ROOT / "configs" / "robot_create.toml"
 
 

@@ -4,7 +4,6 @@ fake Create whose recording `curio rooms` reads as demonstrations."""
 from __future__ import annotations
 
 import json
-import pathlib
 import time
 
 import jax
@@ -16,8 +15,7 @@ from curio import log
 from curio.agents import keyboard
 from curio.experiments import rooms
 from curio.robot import session, teleop
-
-ROOT = pathlib.Path(__file__).resolve().parents[2]
+from tests.helpers import ROOT
 
 
 def test_the_keyboard_drives_with_the_rooms_worlds_numbers():
