@@ -377,7 +377,10 @@ def main(argv=None) -> int:
             f.write(heading("Horde step", command))
             f.write("- median ms per step over the timed steps (lower is better)\n")
             if bandwidth:
-                window = args.window or "default (32 up to 2,048 features, 64 above)"
+                window = (
+                    args.window
+                    or "default (64 above 2,048 features; up to that 32, or 48 from 2,000 GVFs on)"
+                )
                 f.write(
                     f"- fast_horde window {window}; memory bandwidth {bandwidth:.1f} GB/s "
                     "(y = a·x + b over 512 MiB, read + write)\n"

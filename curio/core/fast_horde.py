@@ -137,9 +137,9 @@ class FastHorde:
       spec: HordeSpec, validated as `Horde` validates it.
       window: W, the steps a rank-one update waits before it is applied to the vectors (each
         step applies those of 1/W of the GVFs). Larger windows move fewer bytes per step in the
-        vectors and more in the coefficients. None: `default_window` of each group's features
-        (32 up to 2,048 features, 64 above; the best measured in BENCHMARKS.md). A group with
-        fewer than W GVFs uses a window of its size.
+        vectors and more in the coefficients. None: `default_window` of each group's features and
+        size (64 above 2,048 features; up to that 32, or 48 from 2,000 GVFs on; the best measured
+        in BENCHMARKS.md). A group with fewer than W GVFs uses a window of its size.
       shards: the GVFs of each slice are padded to a multiple of this, so the learner axis can
         be split evenly over that many devices (see `shard`).
       carry: keep each step's sums of v₀ at xₜ₊₁ for the next step, which in a stream (its xₜ
@@ -168,7 +168,7 @@ class FastHorde:
         layouts = []
         for g in self.horde.groups:
             size = len(g.questions)
-            w = window if window is not None else default_window(g.num_features)
+            w = window if window is not None else default_window(g.num_features, size)
             slices = min(w, size)
             per_slice = shards * math.ceil(size / (slices * shards))
             layouts.append(_Layout(slices, per_slice, size))
@@ -431,13 +431,20 @@ class FastHorde:
         return jax.device_put(state, self.shardings(mesh, axis, dtype))
 
 
-def default_window(num_features: int) -> int:
-    """The window W used when none is given: 32 up to 2,048 features, 64 above.
+def default_window(num_features: int, num_gvfs: int | None = None) -> int:
+    """The window W used when none is given: 64 above 2,048 features; up to 2,048 features, 32
+    for a group of fewer than 2,000 GVFs and 48 for larger ones (32 when `num_gvfs` is None).
 
-    Measured on a 2-core Xeon (BENCHMARKS.md): 10,000 GVFs × 1,600 features step in 9.7 ms at
-    W = 32 and 11.4 ms at W = 64; 6,000 × 6,065 in 33.9 ms at W = 32 and 17.2 ms at W = 64.
+    A larger window moves fewer bytes per step in the slice it materialises and more in the
+    coefficients. Measured on this project's 2-core CPU boxes (BENCHMARKS.md), each pair timed
+    step by step in one process: at 1,600 features, W = 48 against 32 is +0.14 ms at 1,000 GVFs,
+    −0.11 ms at 3,000, −0.3 ms at 10,000 and −5 ms (of 65) at 100,000; W = 64 is slower than
+    48 at 10,000 and 100,000. At 6,065 features and 6,000 GVFs, 64 beats 48 and 96 (32 took
+    twice as long).
     """
-    return 32 if num_features <= 2048 else 64
+    if num_features > 2048:
+        return 64
+    return 48 if num_gvfs is not None and num_gvfs >= 2000 else 32
 
 
 def _dyn(a, g, axis):

@@ -349,10 +349,19 @@ def test_overflow_is_flagged_and_frozen_within_a_window():
     assert int(np.sum(infos.diverged[-1])) == 1
 
 
-def test_default_window_follows_the_feature_count():
+def test_default_window_follows_the_feature_count_and_the_group_size():
     from curio.core.fast_horde import default_window
 
     assert default_window(1600) == 32 and default_window(6065) == 64
+    assert default_window(1600, 1999) == 32 and default_window(1600, 2000) == 48
+    assert default_window(2048, 10**5) == 48 and default_window(2049, 10**5) == 64
+    many = horde.product_spec(
+        signals=("a",),
+        policies=("p",),
+        gammas=tuple(np.linspace(0, 0.9, 2000)),
+        features={"x": (1600, 4)},
+    )
+    assert FastHorde(many)._layouts[0].slices == 48
     wide = horde.product_spec(
         signals=("a",),
         policies=("p",),
