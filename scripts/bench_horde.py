@@ -170,26 +170,30 @@ def _spec(n, m, gvfs):
     )
 
 
+def step_inputs(idx, t: int) -> dict:
+    """The keyword arguments of `update` at step t: xₜ and xₜ₊₁ from the pool `idx` [POOL, m]
+    (`_pool`), the one signal 1 at both, the one policy's action taken with μ = 1."""
+    return dict(
+        x={"x": idx[t % POOL]},
+        x_next={"x": idx[(t + 1) % POOL]},
+        signals=jnp.ones(1),
+        signals_next=jnp.ones(1),
+        pi=jnp.ones((1, 1)),
+        action=jnp.int32(0),
+        mu=1.0,
+    )
+
+
 def _time_horde(h, n, m, steps, warmup):
     """Time `h.update` (a Horde or a FastHorde), jitted with its state donated."""
     idx, _ = _pool(n, m)
     idx = jnp.asarray(idx)
     f = jax.jit(h.update, donate_argnums=0)
     state = h.init()
-    one, pi = jnp.ones(1), jnp.ones((1, 1))
 
     def step(t):
         nonlocal state
-        state, info = f(
-            state,
-            x={"x": idx[t % POOL]},
-            x_next={"x": idx[(t + 1) % POOL]},
-            signals=one,
-            signals_next=one,
-            pi=pi,
-            action=jnp.int32(0),
-            mu=1.0,
-        )
+        state, info = f(state, **step_inputs(idx, t))
         info.delta.block_until_ready()
 
     return _time(step, steps, warmup)

@@ -2,8 +2,8 @@
 
 Runs of `bench_horde.py`, one horde a process, vary on a shared VM by as much as a window
 changes the step. Here two or more `FastHorde`s of the same questions, each with its own window,
-are built in one process and stepped one after the other on the same features, the order
-alternating step by step, after 2·W + 10 steps of warm-up (every slice rewritten at least
+are built in one process and stepped one after the other on `bench_horde.py`'s features, the
+order alternating step by step, after 2·W + 10 steps of warm-up (every slice rewritten at least
 twice). The figure is each window's median step and the median of its step-by-step differences
 against the first window's, in milliseconds.
 
@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(__file__))
-from bench_horde import _spec, machine
+from bench_horde import _pool, _spec, machine, step_inputs
 
 from curio import memory
 from curio.core.fast_horde import FastHorde
@@ -57,21 +57,10 @@ def main(argv=None) -> int:
 
     n, m = args.features, args.active
     spec = _spec(n, m, args.gvfs)
-    rng = np.random.default_rng(0)
-    pool = [jnp.asarray(rng.choice(n, m, replace=False).astype(np.int32)) for _ in range(64)]
-    one, pi = jnp.ones(1), jnp.ones((1, 1))
+    idx = jnp.asarray(_pool(n, m)[0])  # the features bench_horde.py steps on
 
     def call(step, state, t):
-        state, info = step(
-            state,
-            x={"x": pool[t % 64]},
-            x_next={"x": pool[(t + 1) % 64]},
-            signals=one,
-            signals_next=one,
-            pi=pi,
-            action=jnp.int32(0),
-            mu=1.0,
-        )
+        state, info = step(state, **step_inputs(idx, t))
         info.delta.block_until_ready()
         return state
 
