@@ -34,7 +34,7 @@ import jax.numpy as jnp
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(__file__))
-from bench_horde import heading, machine
+from bench_horde import command_line, heading, machine
 
 from curio import envs
 from curio.envs import camera as cam
@@ -187,7 +187,7 @@ def main(argv=None) -> int:
     if not counts or min(counts) < 1 or args.steps < 1 or args.repeats < 1:
         parser.error("--worlds, --steps and --repeats must be positive")
 
-    command = "python " + " ".join([os.path.relpath(sys.argv[0]), *sys.argv[1:]])
+    command = command_line()
     print(f"machine: {machine()}")
     print(f"command: {command}")
     if args.tiny_camera:

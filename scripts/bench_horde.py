@@ -79,6 +79,12 @@ def machine() -> str:
     )
 
 
+def command_line() -> str:
+    """This run's command as a reader would type it: python, the script's path relative to the
+    working directory, and the arguments."""
+    return "python " + " ".join([os.path.relpath(sys.argv[0]), *sys.argv[1:]])
+
+
 def heading(title: str, command: str, level: str = "###") -> str:
     """The Markdown every benchmark's results start with: title and UTC time, machine, command."""
     stamp = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")
@@ -350,7 +356,7 @@ def main(argv=None) -> int:
 
     if args.hold_memory and not memory.held() and not memory.hold_freed_memory():
         parser.error("--hold-memory: this C library has no glibc mallopt")
-    command = "python " + " ".join([os.path.relpath(sys.argv[0]), *sys.argv[1:]])
+    command = command_line()
     print(f"machine: {machine()}")
     print(f"command: {command}")
     if memory.held():

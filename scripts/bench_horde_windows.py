@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(__file__))
-from bench_horde import _pool, _spec, machine, step_inputs
+from bench_horde import _pool, _spec, command_line, machine, step_inputs
 
 from curio import memory
 from curio.core.fast_horde import FastHorde
@@ -50,10 +50,12 @@ def main(argv=None) -> int:
         p.error(f"--windows: expected comma-separated ints, got {args.windows!r}")
     if len(windows) < 2 or min(windows) < 1:
         p.error(f"--windows: expected two or more windows >= 1, got {args.windows!r}")
+    if args.steps < 1:
+        p.error(f"--steps: expected at least 1, got {args.steps}")
     if args.hold_memory and not memory.held() and not memory.hold_freed_memory():
         p.error("--hold-memory: this C library has no glibc mallopt")
     print(f"machine: {machine()}")
-    print("command: python scripts/bench_horde_windows.py " + " ".join(sys.argv[1:]), flush=True)
+    print(f"command: {command_line()}", flush=True)
 
     n, m = args.features, args.active
     spec = _spec(n, m, args.gvfs)

@@ -28,7 +28,7 @@ import tempfile
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from bench_horde import heading, machine
+from bench_horde import command_line, heading, machine
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 TARGETS = {"period_p99_ms": 31.0, "compute_p99_ms": 10.0, "stop_latency_ms": 100.0}
@@ -123,7 +123,7 @@ def main(argv=None) -> int:
     if not models or not set(models) <= {"create1", "create2"} or not args.duration > 0:
         parser.error("--models: create1 and/or create2; --duration: positive seconds")
 
-    invocation = "python " + " ".join([os.path.relpath(sys.argv[0]), *sys.argv[1:]])
+    invocation = command_line()
     print(f"machine: {machine()}")
     print(f"command: {invocation}")
     load = os.getloadavg()

@@ -53,7 +53,7 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import numpy as np
-from bench_horde import heading, machine
+from bench_horde import command_line, heading, machine
 from memory_probe import status_mb
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -227,7 +227,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     if not args.minutes > 0:
         parser.error("--minutes must be positive")
-    invocation = "python " + " ".join([os.path.relpath(sys.argv[0]), *sys.argv[1:]])
+    invocation = command_line()
     print(f"machine: {machine()}\ncommand: {invocation}")
     tmp = None
     if args.out:
